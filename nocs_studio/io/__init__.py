@@ -1,0 +1,1 @@
+"""Readers and writers: the public NOCS formats, results pickles, RGB-D sequences."""
