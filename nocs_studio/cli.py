@@ -18,11 +18,12 @@ PROTOCOL_NAMES = ("exact", "fixed", "nocs2019")
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from .evaluate import evaluate
     from .io.atomic import atomic_write_text
     from .io.results import load_results_dir
 
-    results = load_results_dir(args.results_dir)
+    results = load_results_dir(args.results_dir)   # bad input is reported before heavy imports
+    from .evaluate import evaluate
+
     report = evaluate(results, protocol=args.protocol)
     print(report.format_table())
     if args.json:
@@ -37,7 +38,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 def _cmd_gt_poses(args: argparse.Namespace) -> int:
     from .io.gt_poses import write_gt_poses
 
-    for path in write_gt_poses(args.data_dir, args.out, seed=args.seed):
+    for path in write_gt_poses(args.data_dir, args.out, seed=args.seed, obj_models_dir=args.obj_models):
         print(f"wrote {path}", file=sys.stderr)
     return 0
 
@@ -92,6 +93,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("data_dir", metavar="DATA_DIR", help="a CAMERA or REAL275 split folder")
     p.add_argument("--out", metavar="DIR", required=True, help="folder for the GT pickles")
     p.add_argument("--seed", type=int, default=0, help="RANSAC seed (default 0)")
+    p.add_argument(
+        "--obj-models",
+        metavar="DIR",
+        help="obj_models folder for the box extents (default: found next to the data; else the fitted extents)",
+    )
     p.set_defaults(func=_cmd_gt_poses)
 
     p = sub.add_parser(
