@@ -43,6 +43,23 @@ def _cmd_gt_poses(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from .synth.generate import generate_dataset, parse_shard
+
+    summary = generate_dataset(
+        args.out, split=args.split, count=args.count, seed=args.seed, context=not args.no_context,
+        workers=args.workers, shard=parse_shard(args.shard), scale=args.scale,
+    )
+    print(f"wrote {summary.written} frames ({summary.skipped} already complete) in {summary.seconds:.1f} s", file=sys.stderr)
+    if args.preview:
+        from pathlib import Path
+
+        from .synth.preview import write_preview
+
+        print(f"wrote {write_preview(Path(args.out) / 'camera' / args.split, args.preview)}", file=sys.stderr)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from benchmarks import run_benchmark
 
@@ -99,6 +116,24 @@ def build_parser() -> argparse.ArgumentParser:
         help="obj_models folder for the box extents (default: found next to the data; else the fitted extents)",
     )
     p.set_defaults(func=_cmd_gt_poses)
+
+    p = sub.add_parser(
+        "generate",
+        help="generate CAMERA-style training data: procedural objects resting on detected tables",
+        description="Render procedural objects of the six categories and distractors into procedural "
+        "tabletop RGB-D scenes and write them in the public CAMERA layout (camera/, gts/, obj_models/). "
+        "Deterministic for a seed, resumable, shardable.",
+    )
+    p.add_argument("out", metavar="OUT", help="dataset root folder")
+    p.add_argument("--split", choices=("train", "val", "test"), default="train", help="instance split (default train)")
+    p.add_argument("--count", type=int, required=True, help="frames in the dataset (all shards together)")
+    p.add_argument("--seed", type=int, default=0, help="decides every frame (default 0)")
+    p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    p.add_argument("--shard", default="0/1", metavar="I/N", help="make only the folders f with f %% N == I")
+    p.add_argument("--no-context", action="store_true", help="non-context baseline: random floating poses")
+    p.add_argument("--scale", type=float, default=1.0, help="image size relative to 640x480 (default 1)")
+    p.add_argument("--preview", metavar="SHEET.png", help="also write a contact sheet of the first frames")
+    p.set_defaults(func=_cmd_generate)
 
     p = sub.add_parser(
         "bench",

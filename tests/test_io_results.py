@@ -98,6 +98,8 @@ def _broken(field: str, value) -> dict:
 _MISSING = object()
 _BAD_LAST_ROW = result_dict()["pred_RTs"].copy()
 _BAD_LAST_ROW[1, 3] = [0, 0, 1e-12, 1]
+_REFLECTED = result_dict()["pred_RTs"].copy()
+_REFLECTED[2, :3, :3] = -_REFLECTED[2, :3, :3]
 _NAN_SCALES = np.full((2, 3), 0.5)
 _NAN_SCALES[1, 2] = np.nan
 
@@ -106,6 +108,7 @@ BAD_FIELDS = [
     ("pred_scores", _MISSING, "missing field"),
     ("pred_RTs", np.zeros((3, 3, 4)), r"expected shape \(n, 4, 4\), got \(3, 3, 4\)"),
     ("pred_RTs", _BAD_LAST_ROW, r"pose 1 has last row \[0, 0, 1e-12, 1\], expected exactly \[0, 0, 0, 1\]"),
+    ("pred_RTs", _REFLECTED, r"pose 2 has a rotation block with determinant -[0-9.e-]+ \(expected s \* R"),
     ("gt_scales", _NAN_SCALES, "contains NaN"),
     ("pred_scores", np.array([0.5, np.inf, 0.2]), "contains infinite"),
     ("pred_scales", np.full((2, 3), 0.4), "has 2 entries, expected 3"),

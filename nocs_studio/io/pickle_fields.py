@@ -112,6 +112,12 @@ class PickleFields:
         if bad.size:
             row = ", ".join(f"{v:g}" for v in rts[bad[0], 3])
             raise self.error(name, f"pose {bad[0]} has last row [{row}], expected exactly [0, 0, 0, 1]")
+        # A zero or negative determinant is no rotation times a scale: every error would be NaN.
+        det = np.linalg.det(rts[:, :3, :3]) if len(rts) else np.zeros(0)
+        bad = np.nonzero(~(det > 0))[0]
+        if bad.size:
+            raise self.error(name, f"pose {bad[0]} has a rotation block with determinant {det[bad[0]]:.3g} "
+                             "(expected s * R with s > 0)")
         return rts
 
     def text(self, name: str, default: str) -> str:
