@@ -60,6 +60,19 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    try:
+        from viewer.serve import run_viewer  # viser loads only for this command
+    except ModuleNotFoundError as exc:
+        if exc.name not in ("viewer", "viser"):
+            raise
+        raise NocsError(f"the viewer is not installed ({exc.name} is missing): pip install -e . "
+                        "in the project (with viser)") from None
+
+    run_viewer(args.path, results_dir=args.results, gts_dir=args.gts, host=args.host, port=args.port)
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from benchmarks import run_benchmark
 
@@ -132,8 +145,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shard", default="0/1", metavar="I/N", help="make only the folders f with f %% N == I")
     p.add_argument("--no-context", action="store_true", help="non-context baseline: random floating poses")
     p.add_argument("--scale", type=float, default=1.0, help="image size relative to 640x480 (default 1)")
-    p.add_argument("--preview", metavar="SHEET.png", help="also write a contact sheet of the first frames")
+    p.add_argument("--preview", metavar="SHEET.png", help="also write a contact sheet of a few of the frames")
     p.set_defaults(func=_cmd_generate)
+
+    p = sub.add_parser(
+        "view",
+        help="open RGB-D data, ground truth and results in the browser viewer",
+        description="Serve the viser viewer for a NOCS dataset (CAMERA / REAL275 layout) or a generic "
+        "RGB-D folder (color/ + depth/ or NAME_color.png + NAME_depth.png, with intrinsics.json or "
+        "intrinsics.txt: fx fy cx cy; optional poses.txt), and print its URL.",
+    )
+    p.add_argument("path", metavar="PATH", help="dataset, split, scene folder or RGB-D folder")
+    p.add_argument("--results", metavar="DIR", help="folder of results_*.pkl to show as detections")
+    p.add_argument("--gts", metavar="DIR", help="gts folder of GT pickles (poses of the GT boxes)")
+    p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=int, default=8080, help="port (default 8080)")
+    p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser(
         "bench",

@@ -114,3 +114,15 @@ def test_categories_and_symmetry():
     assert not categories.is_symmetric(categories.CAMERA, handle_visible=False)
     with pytest.raises(ValueError):
         categories.class_name(7)
+
+
+def test_atomic_write_replaces_whole_file_and_keeps_readable_mode(tmp_path):
+    from nocs_studio.io.atomic import atomic_write_bytes, atomic_write_text
+
+    target = tmp_path / "sub" / "labels.json"
+    atomic_write_text(target, "first")
+    assert target.read_text() == "first" and target.stat().st_mode & 0o777 == 0o644
+    target.chmod(0o640)
+    atomic_write_bytes(target, b"second")
+    assert target.read_bytes() == b"second" and target.stat().st_mode & 0o777 == 0o640
+    assert [p.name for p in target.parent.iterdir()] == ["labels.json"]   # no temp file left

@@ -1,0 +1,73 @@
+"""Consistency of generated data: poses re-fitted from the written files against the stored GT.
+
+A re-fit from ``_coord.png`` + ``_depth.png`` inside ``_mask.png`` that agrees with the GT pickle
+proves that the NOCS maps, masks, depth, intrinsics and poses of a dataset agree; everything is
+read through the project's reader, so it also proves the files load.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..geometry import backproject, fit_similarity, rotation_angle_deg
+from ..io.dataset import open_nocs_dataset
+from ..io.nocs_files import read_coord, read_depth, read_mask
+
+
+@dataclass(frozen=True)
+class ConsistencyReport:
+    """Per-object errors of the re-fitted poses (objects with at least ``min_pixels`` depth pixels).
+
+    Attributes:
+        rotation_deg: (N,) geodesic rotation error (full rotation, symmetric classes too).
+        translation_m: (N,) translation error.
+        scale_rel: (N,) relative scale error.
+        frames: frames checked.
+    """
+
+    rotation_deg: np.ndarray
+    translation_m: np.ndarray
+    scale_rel: np.ndarray
+    frames: int
+
+    def summary(self) -> dict:
+        """Medians and 90th percentiles, JSON-ready."""
+        def stats(values: np.ndarray) -> dict:
+            return {"median": float(np.median(values)), "p90": float(np.percentile(values, 90))} if len(values) else {}
+
+        return {
+            "frames": self.frames,
+            "objects": int(len(self.rotation_deg)),
+            "rotation_deg": stats(self.rotation_deg),
+            "translation_mm": stats(1000.0 * self.translation_m),
+            "scale_percent": stats(100.0 * np.abs(self.scale_rel)),
+        }
+
+
+def check_consistency(split_dir: str | Path, gts_dir: str | Path, *, min_pixels: int = 50, seed: int = 0) -> ConsistencyReport:
+    """Re-fit every GT object of a generated split from its files and compare with its GT pose."""
+    dataset = open_nocs_dataset(split_dir, gts_dir=gts_dir)
+    rotation, translation, scale = [], [], []
+    for index in range(len(dataset)):
+        frame = dataset[index]
+        files = dataset.files(index)
+        ids = read_mask(files.mask)
+        nocs = read_coord(files.coord)
+        depth = read_depth(files.depth)
+        for inst in frame.gt.objects():
+            if inst.pose is None:
+                continue
+            points, (rows, cols) = backproject(depth, frame.intrinsics, ids == inst.instance_id)
+            if len(points) < min_pixels:
+                continue
+            fit = fit_similarity(nocs[rows, cols], points, rng=seed)
+            gt = inst.pose
+            # the full rotation even for symmetric classes: generated NOCS maps are exact, so
+            # they fix the yaw too (a stricter check than the evaluation's)
+            rotation.append(float(rotation_angle_deg(fit.rotation, gt.rotation)))
+            translation.append(float(np.linalg.norm(fit.translation - gt.translation)))
+            scale.append(fit.scale / gt.scale - 1.0)
+    return ConsistencyReport(np.array(rotation), np.array(translation), np.array(scale), len(dataset))

@@ -1,0 +1,193 @@
+"""``nocs-studio generate``: a CAMERA-style dataset, deterministic, sharded, resumable.
+
+Every frame is a pure function of (seed, split, frame index): frame folders (10 frames each)
+share one procedural background seeded by the folder, and each frame draws its objects from its
+own stream. So shards (folders ``f`` with ``f % n == i``) never collide and give the same bytes
+as a single run; a rerun skips complete frames and rewrites partial ones. The settings of a
+dataset are recorded in ``camera/<split>/generate.json``; a rerun with other settings (another
+seed) stops with an error instead of mixing two datasets.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, replace
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataError, NocsError
+from ..geometry import CAMERA_INTRINSICS, Intrinsics
+from ..io.atomic import atomic_write_text
+from .compose import FrameRecipe, compose_frame
+from .placement import detect_support_plane
+from .scenes import sample_tabletop
+from .shapes import SPLITS
+from .shapes.catalog import SHAPE_STREAM
+from .writer import FRAMES_PER_FOLDER, frame_is_complete, write_frame
+
+CONFIG_NAME = "generate.json"
+FORMAT_VERSION = 1
+_BACKGROUND, _FRAME, _FALLBACK = 0, 1, 2  # random stream tags
+
+
+@dataclass(frozen=True)
+class GenerateSummary:
+    """What a run did: frames written, frames already complete (skipped), wall time."""
+
+    written: int
+    skipped: int
+    seconds: float
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """``"i/n"`` -> (i, n) with 0 <= i < n; NocsError otherwise."""
+    try:
+        index, count = (int(part) for part in text.split("/"))
+    except ValueError:
+        raise NocsError(f"--shard must look like i/n (e.g. 0/4), got {text!r}") from None
+    if count < 1 or not 0 <= index < count:
+        raise NocsError(f"--shard {text}: need 0 <= i < n")
+    return index, count
+
+
+def _intrinsics(scale: float) -> Intrinsics:
+    return CAMERA_INTRINSICS if scale == 1.0 else CAMERA_INTRINSICS.scaled(scale)
+
+
+def _settings(seed: int, context: bool, scale: float, recipe: FrameRecipe) -> dict:
+    k = _intrinsics(scale)
+    settings = {
+        "format": "nocs-studio camera",
+        "version": FORMAT_VERSION,
+        "shape_stream": SHAPE_STREAM,
+        "seed": int(seed),
+        "context": bool(context),
+        "width": k.width,
+        "height": k.height,
+        "recipe": {key: value for key, value in asdict(recipe).items() if key != "context"},
+    }
+    return json.loads(json.dumps(settings))  # tuples as lists: compares equal to a file read back
+
+
+def _check_or_write_settings(split_dir: Path, settings: dict) -> None:
+    """Record the settings of a new dataset, or refuse to add to one made with others."""
+    path = split_dir / CONFIG_NAME
+    if path.is_file():
+        try:
+            existing = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            raise DataError(path, "unreadable settings file; not adding frames to this folder") from None
+        for key, value in settings.items():
+            if existing.get(key) != value:
+                raise DataError(
+                    path, f"was generated with {key} = {existing.get(key)!r}, this run has {value!r}; "
+                    "use another output folder (nothing was written)",
+                )
+        return
+    if split_dir.is_dir() and any(split_dir.iterdir()):
+        raise DataError(split_dir, "holds files that nocs-studio generate did not make (no generate.json); nothing was written")
+    atomic_write_text(path, json.dumps(settings, indent=2, sort_keys=True) + "\n")
+
+
+def _split_code(split: str) -> int:
+    return SPLITS.index(split)
+
+
+def generate_folder(out_dir: str, split: str, folder: int, count: int, seed: int, context: bool, scale: float, recipe: FrameRecipe) -> tuple[int, int]:
+    """Generate the missing frames of one folder; returns (written, skipped)."""
+    first = folder * FRAMES_PER_FOLDER
+    indices = range(first, min(first + FRAMES_PER_FOLDER, count))
+    todo = [i for i in indices if not frame_is_complete(out_dir, split, i)]
+    if not todo:
+        return 0, len(indices)
+    intrinsics = _intrinsics(scale)
+    code = _split_code(split)
+    scene = sample_tabletop(np.random.default_rng([seed, code, _BACKGROUND, folder]), intrinsics=intrinsics)
+    support = detect_support_plane(scene.background, seed=seed) if context else None
+    for index in todo:
+        rng = np.random.default_rng([seed, code, _FRAME, index])
+        frame = compose_frame(scene.background, support, split, rng, recipe=recipe)
+        attempt = 0
+        while frame is None:  # this background has no room left: a frame-specific one instead
+            if attempt == 20:
+                raise RuntimeError(f"no background fitted {recipe.min_total} objects for frame {index}")
+            backup = sample_tabletop(np.random.default_rng([seed, code, _FALLBACK, index, attempt]), intrinsics=intrinsics)
+            backup_support = detect_support_plane(backup.background, seed=seed) if context else None
+            frame = compose_frame(backup.background, backup_support, split, rng, recipe=recipe)
+            attempt += 1
+        write_frame(out_dir, split, index, frame)
+    return len(todo), len(indices) - len(todo)
+
+
+def generate_dataset(
+    out_dir: str | Path,
+    *,
+    split: str,
+    count: int,
+    seed: int = 0,
+    context: bool = True,
+    workers: int = 1,
+    shard: tuple[int, int] = (0, 1),
+    scale: float = 1.0,
+    recipe: FrameRecipe | None = None,
+    progress: bool = True,
+) -> GenerateSummary:
+    """Generate (or complete) ``count`` frames of ``split`` under ``out_dir`` in the CAMERA layout.
+
+    Args:
+        out_dir: dataset root (``camera/``, ``gts/`` and ``obj_models/`` go below it).
+        split: ``train``, ``val`` or ``test`` (which model instances appear).
+        count: frames in the whole dataset (all shards together).
+        seed: decides every frame.
+        context: objects on the detected table (True) or the non-context baseline (False).
+        workers: processes (each takes whole folders).
+        shard: (i, n): this run makes the folders f with f % n == i.
+        scale: image size relative to 640x480 (the CAMERA camera, rescaled).
+        recipe: frame contents; the default ``FrameRecipe`` otherwise.
+        progress: show a tqdm progress bar.
+
+    Raises:
+        NocsError: bad arguments; DataError: the folder holds another dataset.
+    """
+    if split not in SPLITS:
+        raise NocsError(f"--split must be one of {', '.join(SPLITS)}, got {split!r}")
+    if count < 1:
+        raise NocsError(f"--count must be at least 1, got {count}")
+    if workers < 1:
+        raise NocsError(f"--workers must be at least 1, got {workers}")
+    if not 0 < scale <= 1.0 or round(640 * scale) < 32:
+        raise NocsError(f"--scale must be in (0.05, 1], got {scale}")
+    if not 0 <= shard[0] < shard[1]:
+        raise NocsError(f"shard {shard[0]}/{shard[1]}: need 0 <= i < n")
+    recipe = replace(recipe or FrameRecipe(), context=context)
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise DataError(out, "exists and is not a folder")
+    split_dir = out / "camera" / split
+    _check_or_write_settings(split_dir, _settings(seed, context, scale, recipe))
+
+    folders = [f for f in range(math.ceil(count / FRAMES_PER_FOLDER)) if f % shard[1] == shard[0]]
+    total = sum(min(FRAMES_PER_FOLDER, count - f * FRAMES_PER_FOLDER) for f in folders)
+    args = [(str(out), split, f, count, seed, context, scale, recipe) for f in folders]
+    start = time.perf_counter()
+    written = skipped = 0
+    from tqdm import tqdm
+
+    with tqdm(total=total, unit="frame", disable=not progress, desc=f"generate {split}") as bar:
+        if workers == 1:
+            results = (generate_folder(*a) for a in args)
+            for w, s in results:
+                written, skipped = written + w, skipped + s
+                bar.update(w + s)
+        else:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+                for future in as_completed([pool.submit(generate_folder, *a) for a in args]):
+                    w, s = future.result()
+                    written, skipped = written + w, skipped + s
+                    bar.update(w + s)
+    return GenerateSummary(written, skipped, time.perf_counter() - start)

@@ -1,0 +1,299 @@
+"""Procedural indoor tabletop backgrounds: a room, a table or desk, clutter, lights and a hand-held camera.
+
+The world frame has z up and the floor at z = 0. A scene is a set of boxes with procedural
+materials (wood, tiles, carpet, paint, cloth, marble), rendered once by raycasting into an RGB-D
+``Background`` that carries its lights and its gravity direction in the camera frame. Objects are
+then placed on the table by detecting it in the depth (``placement``), as for a real background.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import CAMERA_INTRINSICS, Intrinsics, rotation_from_axis_angle
+from .background import Background
+from .materials import Finish, linear_from_hsv
+from .render import pixel_rays
+from .shading import Light, Lighting, shade, srgb_from_linear, visibility
+
+WORLD_UP = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class SceneBox:
+    """A box of the scene with its material.
+
+    Attributes:
+        center: (3,) world position.
+        rotation: (3, 3) box axes in the world (columns).
+        extents: (3,) size along the box axes.
+        finish: its material; textures are evaluated at ``texture_scale`` times the box-frame point
+            (so wood grain runs along the box's first axis).
+        texture_offset: (3,) a shift of the texture coordinates (different boards of one wood).
+    """
+
+    center: np.ndarray
+    rotation: np.ndarray
+    extents: np.ndarray
+    finish: Finish
+    texture_offset: np.ndarray
+
+
+@dataclass(frozen=True)
+class TabletopScene:
+    """A rendered procedural background and the ground truth about it.
+
+    Attributes:
+        background: the RGB-D image with its lighting and gravity.
+        boxes: the scene geometry (world frame).
+        table_top_z: height of the table surface above the floor (metres).
+        table_plane: (4,) the table surface ``n . p + d = 0`` in the camera frame, n up.
+        look_at: (3,) the world point the camera aims at (on the table).
+    """
+
+    background: Background
+    boxes: tuple[SceneBox, ...]
+    table_top_z: float
+    table_plane: np.ndarray
+    look_at: np.ndarray
+
+
+def _axis_box(lo, hi, finish: Finish, rng: np.random.Generator) -> SceneBox:
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    return SceneBox((lo + hi) / 2, np.eye(3), hi - lo, finish, rng.uniform(-50, 50, size=3))
+
+
+def _color(rng: np.random.Generator, hue: tuple[float, float], sat: tuple[float, float], val: tuple[float, float]) -> tuple[float, float, float]:
+    return linear_from_hsv(float(rng.uniform(*hue)) % 1.0, float(rng.uniform(*sat)), float(rng.uniform(*val)))
+
+
+def _wood(rng: np.random.Generator) -> Finish:
+    base = _color(rng, (0.05, 0.11), (0.35, 0.7), (0.3, 0.8))
+    dark = tuple(c * rng.uniform(0.35, 0.6) for c in base)
+    return Finish(base, float(rng.uniform(0.05, 0.4)), float(rng.uniform(10, 60)), "wood", dark, float(rng.uniform(25, 70)), int(rng.integers(1 << 30)))
+
+
+def _table_finish(rng: np.random.Generator) -> Finish:
+    kind = rng.choice(["wood", "wood", "laminate", "cloth", "marble"])
+    if kind == "wood":
+        return _wood(rng)
+    if kind == "laminate":
+        base = _color(rng, (0.0, 1.0), (0.0, 0.25), (0.35, 0.95))
+        return Finish(base, 0.3, 30.0, "noise", tuple(c * 0.9 for c in base), float(rng.uniform(20, 60)), int(rng.integers(1 << 30)))
+    if kind == "cloth":
+        a = _color(rng, (0.0, 1.0), (0.3, 0.8), (0.4, 0.9))
+        b = _color(rng, (0.0, 1.0), (0.0, 0.2), (0.8, 1.0))
+        return Finish(a, 0.02, 5.0, str(rng.choice(["checker", "stripes"])), b, float(rng.uniform(5, 15)))
+    base = _color(rng, (0.0, 1.0), (0.0, 0.08), (0.75, 0.95))
+    return Finish(base, 0.6, 80.0, "noise", tuple(c * 0.6 for c in base), float(rng.uniform(5, 12)), int(rng.integers(1 << 30)))
+
+
+def _floor_finish(rng: np.random.Generator) -> Finish:
+    kind = rng.choice(["wood", "tiles", "carpet", "concrete"])
+    if kind == "wood":
+        return _wood(rng)
+    if kind == "tiles":
+        a = _color(rng, (0.0, 1.0), (0.0, 0.3), (0.4, 0.9))
+        return Finish(a, 0.4, 40.0, "checker", tuple(c * rng.uniform(0.5, 0.9) for c in a), float(rng.uniform(2, 4)))
+    if kind == "carpet":
+        a = _color(rng, (0.0, 1.0), (0.1, 0.6), (0.2, 0.7))
+        return Finish(a, 0.0, 1.0, "noise", tuple(c * 0.6 for c in a), float(rng.uniform(30, 80)), int(rng.integers(1 << 30)))
+    a = _color(rng, (0.05, 0.15), (0.0, 0.1), (0.4, 0.7))
+    return Finish(a, 0.1, 10.0, "noise", tuple(c * 0.75 for c in a), float(rng.uniform(3, 8)), int(rng.integers(1 << 30)))
+
+
+def _wall_finish(rng: np.random.Generator) -> Finish:
+    a = _color(rng, (0.0, 1.0), (0.0, 0.3), (0.6, 0.95))
+    if rng.random() < 0.3:
+        return Finish(a, 0.05, 5.0, "stripes", tuple(c * 0.85 for c in a), float(rng.uniform(3, 10)))
+    return Finish(a, 0.05, 5.0, "noise", tuple(c * 0.93 for c in a), float(rng.uniform(1, 4)), int(rng.integers(1 << 30)))
+
+
+def _clutter_finish(rng: np.random.Generator) -> Finish:
+    a = _color(rng, (0.0, 1.0), (0.1, 0.8), (0.15, 0.9))
+    return Finish(a, float(rng.uniform(0.0, 0.5)), float(rng.uniform(5, 50)), str(rng.choice(["plain", "noise", "stripes"])), tuple(c * 0.7 for c in a), float(rng.uniform(3, 20)), int(rng.integers(1 << 30)))
+
+
+def _room(rng: np.random.Generator) -> tuple[list[SceneBox], float, np.ndarray, np.ndarray]:
+    """The boxes of a room with a table; returns (boxes, table top height, table centre, table half sizes)."""
+    boxes: list[SceneBox] = []
+    height = float(rng.uniform(0.45, 0.8))  # coffee table .. desk .. dining table
+    half = np.array([rng.uniform(0.4, 0.9), rng.uniform(0.3, 0.5)])
+    thickness = rng.uniform(0.02, 0.05)
+    table = _table_finish(rng)
+    boxes.append(_axis_box([-half[0], -half[1], height - thickness], [half[0], half[1], height], table, rng))
+    leg = rng.uniform(0.03, 0.06)
+    legs = _wood(rng) if rng.random() < 0.5 else Finish(_color(rng, (0, 1), (0, 0.2), (0.05, 0.6)), 0.6, 50.0)
+    inset = rng.uniform(0.02, 0.1)
+    for sx in (-1, 1):
+        for sy in (-1, 1):
+            cx, cy = sx * (half[0] - inset - leg / 2), sy * (half[1] - inset - leg / 2)
+            boxes.append(_axis_box([cx - leg / 2, cy - leg / 2, 0.0], [cx + leg / 2, cy + leg / 2, height - thickness + 0.001], legs, rng))
+
+    floor = _floor_finish(rng)
+    boxes.append(_axis_box([-8.0, -8.0, -0.05], [8.0, 8.0, 0.0], floor, rng))
+    wall_height = 2.8
+    wall = _wall_finish(rng)
+    distances = rng.uniform(1.6, 3.2, size=4) + np.array([half[0], half[1], half[0], half[1]])
+    x0, y0, x1, y1 = -distances[0], -distances[1], distances[2], distances[3]
+    boxes.append(_axis_box([x0 - 0.1, y0 - 0.1, 0.0], [x0, y1 + 0.1, wall_height], wall, rng))
+    boxes.append(_axis_box([x1, y0 - 0.1, 0.0], [x1 + 0.1, y1 + 0.1, wall_height], wall, rng))
+    boxes.append(_axis_box([x0 - 0.1, y0 - 0.1, 0.0], [x1 + 0.1, y0, wall_height], wall, rng))
+    boxes.append(_axis_box([x0 - 0.1, y1, 0.0], [x1 + 0.1, y1 + 0.1, wall_height], wall, rng))
+    boxes.append(_axis_box([x0, y0, wall_height], [x1, y1, wall_height + 0.1], Finish((0.8, 0.8, 0.8), 0.0, 1.0), rng))
+
+    # floor clutter along the walls: cabinets, bins, boxes
+    for _ in range(int(rng.integers(1, 6))):
+        size = rng.uniform([0.2, 0.2, 0.2], [0.9, 0.6, 1.2])
+        side = int(rng.integers(4))
+        along = rng.uniform(0.2, 0.8)
+        if side in (0, 1):
+            x = x0 + size[1] / 2 + 0.01 if side == 0 else x1 - size[1] / 2 - 0.01
+            y = y0 + along * (y1 - y0)
+            lo, hi = [x - size[1] / 2, y - size[0] / 2, 0.0], [x + size[1] / 2, y + size[0] / 2, size[2]]
+        else:
+            y = y0 + size[1] / 2 + 0.01 if side == 2 else y1 - size[1] / 2 - 0.01
+            x = x0 + along * (x1 - x0)
+            lo, hi = [x - size[0] / 2, y - size[1] / 2, 0.0], [x + size[0] / 2, y + size[1] / 2, size[2]]
+        boxes.append(_axis_box(lo, hi, _clutter_finish(rng), rng))
+    # a chair at one side of the table
+    if rng.random() < 0.6:
+        side = rng.choice([-1.0, 1.0])
+        seat_h = height - rng.uniform(0.25, 0.32)
+        cy = side * (half[1] + rng.uniform(0.05, 0.25))
+        cx = rng.uniform(-half[0] * 0.6, half[0] * 0.6)
+        chair = _wood(rng) if rng.random() < 0.5 else _clutter_finish(rng)
+        s = rng.uniform(0.2, 0.24)
+        boxes.append(_axis_box([cx - s, cy - s, seat_h - 0.04], [cx + s, cy + s, seat_h], chair, rng))
+        back_y = cy + side * s
+        boxes.append(_axis_box([cx - s, back_y - 0.02, seat_h], [cx + s, back_y + 0.02, seat_h + rng.uniform(0.35, 0.5)], chair, rng))
+        for lx in (-1, 1):
+            for ly in (-1, 1):
+                px, py = cx + lx * (s - 0.02), cy + ly * (s - 0.02)
+                boxes.append(_axis_box([px - 0.018, py - 0.018, 0.0], [px + 0.018, py + 0.018, seat_h - 0.039], chair, rng))
+    # a few items standing at the table's far corners (real clutter the placement must avoid)
+    for _ in range(int(rng.integers(0, 3))):
+        size = rng.uniform([0.06, 0.06, 0.04], [0.25, 0.2, 0.3])
+        corner = rng.choice([-1.0, 1.0], size=2)
+        c = corner * (half - size[:2] / 2 - rng.uniform(0.01, 0.05, size=2))
+        boxes.append(_axis_box([c[0] - size[0] / 2, c[1] - size[1] / 2, height], [c[0] + size[0] / 2, c[1] + size[1] / 2, height + size[2]], _clutter_finish(rng), rng))
+    return boxes, height, np.zeros(2), half
+
+
+def hand_held_camera(
+    rng: np.random.Generator, look_at: np.ndarray, *, distance_m: tuple[float, float] = (0.55, 1.25),
+    elevation_deg: tuple[float, float] = (30.0, 70.0), roll_deg: float = 6.0,
+) -> np.ndarray:
+    """A 4x4 camera-to-world pose (OpenCV axes) a person would take of ``look_at`` on a table.
+
+    The camera stands at a random azimuth, ``distance_m`` away, looking down at ``elevation_deg``
+    with a small roll, aimed near (not exactly at) the point.
+    """
+    azimuth = rng.uniform(0, 2 * np.pi)
+    elevation = np.radians(rng.uniform(*elevation_deg))
+    distance = rng.uniform(*distance_m)
+    offset = distance * np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+    eye = look_at + offset
+    target = look_at + rng.normal(0.0, 0.03, size=3) * [1, 1, 0]
+    forward = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(forward, WORLD_UP)
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    roll = rotation_from_axis_angle(forward, np.radians(rng.uniform(-roll_deg, roll_deg)))
+    pose = np.eye(4)
+    pose[:3, :3] = roll @ np.stack([right, down, forward], axis=1)
+    pose[:3, 3] = eye
+    return pose
+
+
+def _lights(rng: np.random.Generator, table_top_z: float) -> tuple[list[tuple[np.ndarray, np.ndarray]], np.ndarray]:
+    """1-4 ceiling or window lights above the table (world frame) and the ambient colour."""
+    count = int(rng.integers(1, 5))
+    tints = [np.array([1.0, 0.86, 0.7]), np.array([1.0, 0.95, 0.9]), np.array([0.88, 0.93, 1.0])]
+    total = rng.uniform(0.7, 1.1)
+    weights = rng.dirichlet(np.ones(count) * 2.0)
+    lights = []
+    for weight in weights:
+        if rng.random() < 0.25:  # light from a window: lower, to one side (inside the room)
+            azimuth = rng.uniform(0, 2 * np.pi)
+            elevation = np.radians(rng.uniform(35, 60))
+            position = 1.5 * np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+            position[2] += table_top_z
+        else:
+            position = np.array([rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(2.1, 2.7)])
+        lights.append((position, total * weight * tints[int(rng.integers(len(tints)))]))
+    ambient = rng.uniform(0.12, 0.3) * tints[int(rng.integers(len(tints)))]
+    return lights, ambient
+
+
+def render_boxes(boxes: list[SceneBox] | tuple[SceneBox, ...], camera_to_world: np.ndarray, intrinsics: Intrinsics, lighting: Lighting) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Raycast scene boxes seen from ``camera_to_world``: (rgb uint8, z-depth, camera-frame normals)."""
+    import open3d as o3d
+    import trimesh
+
+    world_to_camera = np.linalg.inv(camera_to_world)
+    scene = o3d.t.geometry.RaycastingScene()
+    unit = trimesh.creation.box(extents=[1.0, 1.0, 1.0])
+    unit_vertices = np.asarray(unit.vertices)
+    faces = o3d.core.Tensor(np.asarray(unit.faces, dtype=np.uint32))
+    for b in boxes:
+        world = (unit_vertices * b.extents) @ b.rotation.T + b.center
+        cam = world @ world_to_camera[:3, :3].T + world_to_camera[:3, 3]
+        scene.add_triangles(o3d.core.Tensor(cam.astype(np.float32)), faces)
+    rays = pixel_rays(intrinsics)
+    result = scene.cast_rays(o3d.core.Tensor(np.concatenate([np.zeros_like(rays), rays], axis=1).astype(np.float32)))
+    t_hit = result["t_hit"].numpy()
+    hit = np.isfinite(t_hit)
+    geometry = np.where(hit, result["geometry_ids"].numpy().astype(np.int64), -1)
+    normals = result["primitive_normals"].numpy().astype(np.float64)
+    points = np.where(hit, t_hit, 0.0)[:, None] * rays
+    normals *= np.where(np.einsum("ij,ij->i", normals, points) > 0, -1.0, 1.0)[:, None]
+    linear = np.zeros_like(points)
+    index = np.nonzero(hit)[0]
+    albedo = np.zeros((len(index), 3))
+    specular, shininess = np.zeros(len(index)), np.ones(len(index))
+    world_points = points[index] @ camera_to_world[:3, :3].T + camera_to_world[:3, 3]
+    hit_geometry = geometry[index]
+    order = np.argsort(hit_geometry, kind="stable")
+    groups, starts = np.unique(hit_geometry[order], return_index=True)
+    for g, sel in zip(groups, np.split(order, starts[1:])):
+        b = boxes[int(g)]
+        # texture frame: the box's longest axis becomes the texture y axis (wood grain along a board)
+        local = (world_points[sel] - b.center) @ b.rotation
+        longest = int(np.argmax(b.extents))
+        order = [k for k in range(3) if k != longest]
+        texture_points = local[:, [order[0], longest, order[1]]] + b.texture_offset
+        albedo[sel] = b.finish.albedo(texture_points)
+        specular[sel], shininess[sel] = b.finish.specular, b.finish.shininess
+    lit = visibility(scene, points[index], normals[index], lighting)
+    linear[index] = shade(points[index], normals[index], albedo, specular, shininess, lighting, lit)
+    h, w = intrinsics.height, intrinsics.width
+    depth = np.where(hit, t_hit, 0.0).astype(np.float32).reshape(h, w)
+    return srgb_from_linear(linear).reshape(h, w, 3), depth, normals.astype(np.float32).reshape(h, w, 3)
+
+
+def sample_tabletop(rng: np.random.Generator, *, intrinsics: Intrinsics = CAMERA_INTRINSICS, min_table_fraction: float = 0.15) -> TabletopScene:
+    """A random room with a table, lit and seen by a hand-held camera, rendered to RGB-D.
+
+    Camera poses whose view shows less than ``min_table_fraction`` of table (a chair in the way)
+    are drawn again (up to 20 times, then the room is redrawn).
+    """
+    while True:
+        boxes, table_top_z, centre, half = _room(rng)
+        lights, ambient = _lights(rng, table_top_z)
+        for _ in range(20):
+            look_at = np.array([*(centre + rng.uniform(-0.3, 0.3, size=2) * half), table_top_z])
+            camera_to_world = hand_held_camera(rng, look_at)
+            world_to_camera = np.linalg.inv(camera_to_world)
+            rotation, translation = world_to_camera[:3, :3], world_to_camera[:3, 3]
+            lighting = Lighting(tuple(Light(p, c) for p, c in lights), ambient, WORLD_UP).transformed(rotation, translation)
+            rgb, depth, normals = render_boxes(boxes, camera_to_world, intrinsics, lighting)
+            up = rotation @ WORLD_UP
+            plane = np.array([*up, -float(up @ (rotation @ look_at + translation))])
+            points = pixel_rays(intrinsics) * depth.reshape(-1, 1)
+            on_table = (depth.reshape(-1) > 0) & (np.abs(points @ plane[:3] + plane[3]) < 0.005)
+            if on_table.mean() >= min_table_fraction:
+                background = Background(rgb, depth, intrinsics, lighting, up, normals=normals, camera_to_world=camera_to_world, name="procedural tabletop")
+                return TabletopScene(background, tuple(boxes), table_top_z, plane, look_at)

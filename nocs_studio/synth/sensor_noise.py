@@ -1,0 +1,112 @@
+"""Sensor realism: structured-light depth noise and dropout, and camera blur, noise and gamma.
+
+The depth model follows the measured axial noise of a Kinect-class sensor (Nguyen, Izadi and
+Lovell, 3DIMPVT 2012): sigma(z) = 1.2 mm + 1.9 mm * (z - 0.4 m)^2 (z in metres), plus missing
+depth at depth discontinuities and on surfaces the projector pattern does not return from
+(glass, screens: the renderer's per-pixel ``depth_dropout``), quantised to whole millimetres
+as the public PNGs store it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DepthNoise:
+    """Parameters of ``noisy_depth``.
+
+    Attributes:
+        sigma_m: (a, b, z0): sigma(z) = a + b * (z - z0)^2 metres.
+        edge_jump_m: a depth step larger than this (or 3% of the depth) is a discontinuity.
+        edge_dropout: chance that a pixel next to a discontinuity loses its depth.
+        random_dropout: chance that any pixel loses its depth.
+        quantum_m: the depth step of the output (1 mm: uint16 millimetre PNGs).
+    """
+
+    sigma_m: tuple[float, float, float] = (0.0012, 0.0019, 0.4)
+    edge_jump_m: float = 0.02
+    edge_dropout: float = 0.5
+    random_dropout: float = 0.002
+    quantum_m: float = 0.001
+
+
+def depth_sigma(depth_m: np.ndarray, noise: DepthNoise = DepthNoise()) -> np.ndarray:
+    """Axial noise standard deviation (metres) at each depth."""
+    a, b, z0 = noise.sigma_m
+    return a + b * (np.asarray(depth_m, dtype=np.float64) - z0) ** 2
+
+
+def depth_edges(depth_m: np.ndarray, jump_m: float) -> np.ndarray:
+    """(H, W) bool pixels on either side of a depth step (or next to missing depth)."""
+    d = np.asarray(depth_m, dtype=np.float64)
+    edges = np.zeros(d.shape, dtype=bool)
+    for axis in (0, 1):
+        a = np.take(d, range(0, d.shape[axis] - 1), axis=axis)
+        b = np.take(d, range(1, d.shape[axis]), axis=axis)
+        step = (np.abs(a - b) > np.maximum(jump_m, 0.03 * np.maximum(a, b))) & ((a > 0) | (b > 0))
+        lo = [slice(None)] * 2
+        hi = [slice(None)] * 2
+        lo[axis] = slice(0, -1)
+        hi[axis] = slice(1, None)
+        edges[tuple(lo)] |= step
+        edges[tuple(hi)] |= step
+    return edges & (d > 0)
+
+
+def noisy_depth(
+    depth_m: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    dropout: np.ndarray | None = None,
+    noise: DepthNoise = DepthNoise(),
+) -> np.ndarray:
+    """A sensor-like copy of a clean depth map (float32 metres, 0 = no depth).
+
+    Args:
+        depth_m: (H, W) clean depth, 0 where there is none.
+        rng: the random stream (the result is a pure function of it and the inputs).
+        dropout: optional (H, W) per-pixel chance of losing depth (from the materials).
+        noise: the noise model.
+    """
+    clean = np.asarray(depth_m, dtype=np.float64)
+    valid = clean > 0
+    noisy = clean + rng.standard_normal(clean.shape) * depth_sigma(clean, noise)
+    lose = rng.random(clean.shape) < noise.random_dropout
+    lose |= depth_edges(clean, noise.edge_jump_m) & (rng.random(clean.shape) < noise.edge_dropout)
+    if dropout is not None:
+        lose |= rng.random(clean.shape) < np.asarray(dropout, dtype=np.float64)
+    noisy = np.round(noisy / noise.quantum_m) * noise.quantum_m
+    return np.where(valid & ~lose & (noisy > 0), noisy, 0.0).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class CameraNoise:
+    """Ranges that ``noisy_color`` draws from, per image.
+
+    Attributes:
+        blur_sigma_px: Gaussian blur (defocus, motion) standard deviation range.
+        noise_sigma: additive Gaussian noise range (fraction of full scale).
+        gamma: exponent range applied to the [0, 1] image (under 1 brightens).
+        gain: multiplicative exposure range.
+    """
+
+    blur_sigma_px: tuple[float, float] = (0.0, 0.9)
+    noise_sigma: tuple[float, float] = (0.0, 0.015)
+    gamma: tuple[float, float] = (0.85, 1.15)
+    gain: tuple[float, float] = (0.85, 1.1)
+
+
+def noisy_color(rgb: np.ndarray, rng: np.random.Generator, *, noise: CameraNoise = CameraNoise()) -> np.ndarray:
+    """A camera-like copy of an 8-bit image: blur, exposure gain, gamma, then sensor noise."""
+    import cv2
+
+    image = np.asarray(rgb, dtype=np.float32) / 255.0
+    sigma = rng.uniform(*noise.blur_sigma_px)
+    if sigma > 0.3:
+        image = cv2.GaussianBlur(image, (0, 0), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_REFLECT)
+    image = np.clip(image * rng.uniform(*noise.gain), 0.0, 1.0) ** rng.uniform(*noise.gamma)
+    image = image + rng.standard_normal(image.shape).astype(np.float32) * rng.uniform(*noise.noise_sigma)
+    return np.clip(np.round(image * 255.0), 0, 255).astype(np.uint8)

@@ -1,0 +1,101 @@
+"""Procedural solid textures: scalar fields in [0, 1] evaluated at 3D points.
+
+Solid textures need no UV maps: an object is textured in its NOCS coordinates (so the texture
+sticks to it under any pose) and a table in world coordinates. Each function maps (N, 3) points
+to (N,) values; materials blend two colours with them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+PATTERNS = ("plain", "stripes", "checker", "noise", "wood", "grid", "speckle")
+
+
+def _lattice_hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, seed: int) -> np.ndarray:
+    """A repeatable pseudo-random value in [0, 1) per integer lattice point (a 32-bit integer mix)."""
+    h = (ix.astype(np.int64) * 73856093) ^ (iy.astype(np.int64) * 19349663) ^ (iz.astype(np.int64) * 83492791)
+    h = (h ^ ((int(seed) * 2654435761) & 0xFFFFFFFF)) & 0xFFFFFFFF
+    h = ((h ^ (h >> 16)) * 0x45D9F3B) & 0xFFFFFFFF
+    h = ((h ^ (h >> 16)) * 0x45D9F3B) & 0xFFFFFFFF
+    h ^= h >> 16
+    return (h & 0xFFFFFF).astype(np.float64) / float(0x1000000)
+
+
+def value_noise(points: np.ndarray, frequency: float, *, seed: int = 0, octaves: int = 1) -> np.ndarray:
+    """Smooth fractal value noise in [0, 1] (trilinear, smoothstep-faded lattice values)."""
+    points = np.asarray(points, dtype=np.float64)
+    total = np.zeros(len(points))
+    weight_sum = 0.0
+    for octave in range(octaves):
+        p = points * (frequency * 2.0**octave)
+        cell = np.floor(p)
+        f = p - cell
+        f = f * f * (3.0 - 2.0 * f)
+        ix, iy, iz = (cell[:, k].astype(np.int64) for k in range(3))
+        value = np.zeros(len(points))
+        for dx in (0, 1):
+            wx = f[:, 0] if dx else 1.0 - f[:, 0]
+            for dy in (0, 1):
+                wy = f[:, 1] if dy else 1.0 - f[:, 1]
+                for dz in (0, 1):
+                    wz = f[:, 2] if dz else 1.0 - f[:, 2]
+                    value += wx * wy * wz * _lattice_hash(ix + dx, iy + dy, iz + dz, seed + octave)
+        weight = 0.5**octave
+        total += weight * value
+        weight_sum += weight
+    return total / weight_sum
+
+
+def stripes(points: np.ndarray, frequency: float, *, axis: int = 1, duty: float = 0.5) -> np.ndarray:
+    """Hard bands across ``axis``: 1 inside a band, 0 between."""
+    return (np.mod(np.asarray(points)[:, axis] * frequency, 1.0) < duty).astype(np.float64)
+
+
+def checker(points: np.ndarray, frequency: float) -> np.ndarray:
+    """A 3D checkerboard of cells 1 / ``frequency`` wide."""
+    cells = np.floor(np.asarray(points) * frequency).astype(np.int64).sum(axis=1)
+    return (cells & 1).astype(np.float64)
+
+
+def grid(points: np.ndarray, frequency: float, *, line: float = 0.15, axes: tuple[int, int] = (0, 2)) -> np.ndarray:
+    """Grid lines (1) between square cells (0) in the plane of ``axes``, e.g. the gaps between keys."""
+    p = np.asarray(points)
+    a = np.mod(p[:, axes[0]] * frequency, 1.0) < line
+    b = np.mod(p[:, axes[1]] * frequency, 1.0) < line
+    return (a | b).astype(np.float64)
+
+
+def wood(points: np.ndarray, frequency: float, *, seed: int = 0, axis: int = 1) -> np.ndarray:
+    """Growth rings around a line along ``axis`` through the origin, wobbled by noise."""
+    p = np.asarray(points, dtype=np.float64)
+    others = [k for k in range(3) if k != axis]
+    radius = np.hypot(p[:, others[0]], p[:, others[1]] * 0.7)
+    wobble = value_noise(p * [1.0, 0.15, 1.0] if axis == 1 else p, frequency * 0.5, seed=seed, octaves=2)
+    rings = np.mod(radius * frequency + 2.0 * wobble, 1.0)
+    grain = value_noise(p * 40.0, frequency, seed=seed + 7)
+    return np.clip(0.75 * rings**3 + 0.25 * grain, 0.0, 1.0)
+
+
+def speckle(points: np.ndarray, frequency: float, *, seed: int = 0, density: float = 0.25) -> np.ndarray:
+    """Scattered dots: 1 where high-frequency noise exceeds a threshold (terrazzo, spotted glaze)."""
+    return (value_noise(points, frequency, seed=seed) > 1.0 - density).astype(np.float64)
+
+
+def pattern_values(pattern: str, points: np.ndarray, frequency: float, *, seed: int = 0) -> np.ndarray:
+    """Evaluate one of ``PATTERNS`` at ``points``; ``plain`` is 0 everywhere."""
+    if pattern == "plain":
+        return np.zeros(len(points))
+    if pattern == "stripes":
+        return stripes(points, frequency)
+    if pattern == "checker":
+        return checker(points, frequency)
+    if pattern == "noise":
+        return value_noise(points, frequency, seed=seed, octaves=3)
+    if pattern == "wood":
+        return wood(points, frequency, seed=seed)
+    if pattern == "grid":
+        return grid(points, frequency)
+    if pattern == "speckle":
+        return speckle(points, frequency, seed=seed)
+    raise ValueError(f"unknown pattern {pattern!r} (choose from {', '.join(PATTERNS)})")

@@ -1,0 +1,138 @@
+"""``nocs-studio generate``: CAMERA layout, consistency of the written labels, determinism, shards, resume, bad input."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nocs_studio.cli import main
+from nocs_studio.errors import DataError, NocsError
+from nocs_studio.io.dataset import open_nocs_dataset
+from nocs_studio.io.obj_models import find_model_extents
+from nocs_studio.synth.consistency import check_consistency
+from nocs_studio.synth.generate import generate_dataset, parse_shard
+from nocs_studio.synth.writer import frame_files
+
+COUNT = 11  # two folders: 10 frames and 1
+ARGS = dict(split="val", count=COUNT, seed=4, scale=0.25, progress=False)
+
+
+def _digests(root: Path) -> dict[str, str]:
+    return {p.relative_to(root).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    out = tmp_path_factory.mktemp("camera_a")
+    summary = generate_dataset(out, **ARGS)
+    assert (summary.written, summary.skipped) == (COUNT, 0)
+    return out
+
+
+def test_public_layout_and_reader(generated):
+    assert (generated / "camera" / "val" / "00000" / "0009_composed.png").is_file()
+    assert (generated / "camera" / "val" / "00001" / "0000_coord.png").is_file()
+    assert not (generated / "camera" / "val" / "00001" / "0001_color.png").exists()
+    assert (generated / "gts" / "val" / "results_val_00001_0000.pkl").is_file()
+    dataset = open_nocs_dataset(generated / "camera" / "val", gts_dir=generated / "gts")
+    assert len(dataset) == COUNT
+    for index in range(COUNT):
+        frame = dataset[index]
+        assert frame.rgb.shape == (120, 160, 3) and frame.intrinsics.width == 160
+        assert len(frame.gt.instances) >= 5  # objects and distractors
+        assert any(inst.class_id == 0 for inst in frame.gt.instances)
+        objects = frame.gt.objects()
+        assert objects and all(inst.pose is not None for inst in objects)
+        for inst in frame.gt.instances:
+            assert inst.mask.any()  # every listed instance shows
+        line = dataset.meta(index)[0]
+        extents = find_model_extents(generated / "obj_models", line, split="val")
+        assert extents is not None and abs(np.linalg.norm(extents) - 1.0) < 1e-6
+        # composed depth (the frame's) covers the background; the object-only depth does not
+        assert (frame.depth_m > 0).mean() > 0.9
+        assert (dataset.object_depth(index)[np.all([~inst.mask for inst in frame.gt.instances], axis=0)] == 0).all()
+
+
+def test_poses_refit_from_the_files_match_the_ground_truth(generated):
+    report = check_consistency(generated / "camera" / "val", generated / "gts")
+    summary = report.summary()
+    assert summary["objects"] >= 2 * COUNT
+    assert summary["rotation_deg"]["median"] < 1.0 and summary["translation_mm"]["median"] < 5.0
+    assert summary["rotation_deg"]["p90"] < 1.0 and summary["translation_mm"]["p90"] < 5.0
+    assert summary["scale_percent"]["median"] < 1.0
+
+
+def test_context_objects_stand_upright_on_one_plane(generated):
+    dataset = open_nocs_dataset(generated / "camera" / "val", gts_dir=generated / "gts")
+    ups = np.array([inst.pose.rotation[:, 1] for inst in dataset[0].gt.objects()])
+    lying = np.abs(ups @ ups[0]) < 0.5  # a bottle or can on its side is allowed
+    assert (ups[~lying] @ ups[0] > 1 - 1e-9).all()
+
+
+def test_same_seed_same_bytes_and_shards_do_not_collide(generated, tmp_path):
+    for shard in ((1, 2), (0, 2)):
+        generate_dataset(tmp_path, shard=shard, **ARGS)
+    assert _digests(tmp_path) == _digests(generated)
+
+
+def test_resume_skips_complete_and_rewrites_partial_frames(generated, tmp_path):
+    generate_dataset(tmp_path, **{**ARGS, "count": 3})
+    files = frame_files(tmp_path, "val", 1)
+    files.meta.unlink()  # a frame killed before its meta was written...
+    files.color.write_bytes(b"half a png")  # ...with a broken colour file
+    summary = generate_dataset(tmp_path, **{**ARGS, "count": 3})
+    assert (summary.written, summary.skipped) == (1, 2)
+    reference = _digests(generated)
+    for name, digest in _digests(tmp_path).items():
+        if "/00000/000" in name and name.split("/")[-1][:4] in ("0000", "0001", "0002"):
+            assert reference[name] == digest, name
+
+
+def test_refuses_another_seed_without_touching_files(generated, capsys):
+    before = _digests(generated)
+    with pytest.raises(DataError, match="seed"):
+        generate_dataset(generated, **{**ARGS, "seed": 5})
+    assert main(["generate", str(generated), "--split", "val", "--count", "11", "--seed", "5", "--scale", "0.25"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "generate.json" in err[0] and "seed" in err[0]
+    assert _digests(generated) == before
+
+
+def test_bad_arguments(tmp_path, capsys):
+    with pytest.raises(NocsError, match="count"):
+        generate_dataset(tmp_path / "x", split="val", count=0, progress=False)
+    assert main(["generate", str(tmp_path / "y"), "--count", "0"]) == 2
+    assert "--count must be at least 1" in capsys.readouterr().err
+    assert not (tmp_path / "y").exists()
+    assert parse_shard("1/3") == (1, 3)
+    for text in ("3/3", "a/b", "1", "-1/2"):
+        with pytest.raises(NocsError):
+            parse_shard(text)
+    foreign = tmp_path / "foreign"
+    (foreign / "camera" / "val").mkdir(parents=True)
+    (foreign / "camera" / "val" / "notes.txt").write_text("mine")
+    with pytest.raises(DataError, match="did not make"):
+        generate_dataset(foreign, **ARGS)
+
+
+def test_no_context_objects_float_at_random_poses(tmp_path):
+    generate_dataset(tmp_path, **{**ARGS, "count": 2}, context=False)
+    dataset = open_nocs_dataset(tmp_path / "camera" / "val", gts_dir=tmp_path / "gts")
+    ups = np.array([inst.pose.rotation[:, 1] for i in range(2) for inst in dataset[i].gt.objects()])
+    assert np.abs(ups @ ups[0]).min() < 0.9  # not all upright on one plane
+
+
+def test_a_frame_never_repeats_a_model():
+    from nocs_studio.synth.compose import FrameRecipe, draw_shapes
+
+    recipe = FrameRecipe(objects=(6, 6), distractors=(3, 3), pool_sizes={"train": 6, "val": 6, "test": 6})
+    for seed in range(20):
+        shapes = draw_shapes("train", np.random.default_rng(seed), recipe)
+        keys = [(s.class_id, s.instance_id) for s in shapes]
+        assert len(keys) == 9 and len(set(keys)) == 9
+        assert all(s.split == "train" for s in shapes)
+    tiny = FrameRecipe(objects=(6, 6), distractors=(3, 3), pool_sizes={"train": 1, "val": 1, "test": 1})
+    assert len(draw_shapes("train", np.random.default_rng(0), tiny)) == 9  # runs out, repeats, ends

@@ -1,0 +1,110 @@
+"""Procedural tabletop backgrounds and the sensor noise models."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nocs_studio.geometry import CAMERA_INTRINSICS
+from nocs_studio.synth.background import normals_from_depth
+from nocs_studio.synth.render import pixel_rays
+from nocs_studio.synth.scenes import WORLD_UP, hand_held_camera, sample_tabletop
+from nocs_studio.synth.sensor_noise import DepthNoise, depth_edges, depth_sigma, noisy_color, noisy_depth
+
+K = CAMERA_INTRINSICS.scaled(0.25)
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return [sample_tabletop(np.random.default_rng(seed), intrinsics=K) for seed in (0, 1, 2)]
+
+
+def test_same_seed_same_background(scenes):
+    again = sample_tabletop(np.random.default_rng(1), intrinsics=K)
+    np.testing.assert_array_equal(again.background.rgb, scenes[1].background.rgb)
+    np.testing.assert_array_equal(again.background.depth_m, scenes[1].background.depth_m)
+    assert not np.array_equal(scenes[0].background.rgb, scenes[1].background.rgb)
+
+
+def test_tabletop_views_are_plausible(scenes):
+    for scene in scenes:
+        bg = scene.background
+        assert (bg.depth_m > 0).all()  # a closed room: every ray hits something
+        assert 0.45 <= scene.table_top_z <= 0.8
+        plane = scene.table_plane
+        assert plane[3] > 0.2  # the camera is above the table
+        assert np.dot(bg.up, [0.0, 0.0, 1.0]) < -np.sin(np.radians(25))  # looking down at it
+        points = pixel_rays(K) * bg.depth_m.reshape(-1, 1)
+        on_table = np.abs(points @ plane[:3] + plane[3]) < 0.005
+        assert on_table.mean() >= 0.15
+        assert 1 <= len(bg.lighting.lights) <= 4
+        for light in bg.lighting.lights:
+            assert light.position @ plane[:3] + plane[3] > 0.3  # lights above the table
+        world = bg.camera_to_world
+        np.testing.assert_allclose(world[:3, :3] @ bg.up, WORLD_UP, atol=1e-12)
+
+
+def test_stored_normals_match_the_depth(scenes):
+    bg = scenes[0].background
+    estimated = normals_from_depth(bg.depth_m, K)
+    on_table = np.abs(pixel_rays(K) * bg.depth_m.reshape(-1, 1) @ scenes[0].table_plane[:3] + scenes[0].table_plane[3]).reshape(K.height, K.width) < 1e-4
+    interior = np.zeros_like(on_table)
+    interior[1:-1, 1:-1] = on_table[1:-1, 1:-1] & on_table[:-2, 1:-1] & on_table[2:, 1:-1] & on_table[1:-1, :-2] & on_table[1:-1, 2:]
+    assert interior.sum() > 1000
+    agree = np.einsum("hwc,hwc->hw", estimated, bg.normals)[interior]
+    assert agree.min() > 0.999
+
+
+def test_hand_held_camera_aims_down_at_the_point():
+    look_at = np.array([0.1, -0.2, 0.7])
+    for seed in range(5):
+        pose = hand_held_camera(np.random.default_rng(seed), look_at)
+        rotation, eye = pose[:3, :3], pose[:3, 3]
+        np.testing.assert_allclose(rotation.T @ rotation, np.eye(3), atol=1e-12)
+        assert np.linalg.det(rotation) > 0
+        distance = np.linalg.norm(eye - look_at)
+        assert 0.55 <= distance <= 1.25
+        forward = rotation[:, 2]
+        to_point = (look_at - eye) / distance
+        assert np.degrees(np.arccos(forward @ to_point)) < 10.0
+        elevation = np.degrees(np.arcsin((eye - look_at)[2] / distance))
+        assert 30.0 <= elevation <= 70.0
+
+
+def test_depth_noise_follows_the_sensor_model():
+    rng = np.random.default_rng(0)
+    noise = DepthNoise(random_dropout=0.0, edge_dropout=0.0)
+    for z in (0.6, 2.0):
+        clean = np.full((200, 200), z, dtype=np.float32)
+        noisy = noisy_depth(clean, rng, noise=noise)
+        millimetres = noisy.astype(np.float64) * 1000.0
+        np.testing.assert_allclose(millimetres, np.round(millimetres), atol=1e-3)  # whole mm
+        sigma = float(depth_sigma(np.array(z), noise))
+        measured = (noisy - clean).std()
+        assert measured == pytest.approx(np.sqrt(sigma**2 + 0.001**2 / 12), rel=0.1)
+
+
+def test_depth_dropout_at_edges_and_on_marked_surfaces():
+    clean = np.full((60, 80), 1.0, dtype=np.float32)
+    clean[20:40, 30:50] = 0.7  # a box in front of a wall
+    noise = DepthNoise(random_dropout=0.0, edge_dropout=1.0)
+    noisy = noisy_depth(clean, np.random.default_rng(1), noise=noise)
+    edges = depth_edges(clean, noise.edge_jump_m)
+    assert edges.sum() == (4 * 20 - 4) + 4 * 20  # the box's outer ring of pixels and the wall's ring around it
+    assert (noisy[edges] == 0).all() and (noisy[~edges] > 0).all()
+    glass = np.zeros_like(clean)
+    glass[:, :40] = 0.5
+    dropped = noisy_depth(clean, np.random.default_rng(2), dropout=glass, noise=DepthNoise(random_dropout=0.0, edge_dropout=0.0)) == 0
+    assert dropped[:, :40].mean() == pytest.approx(0.5, abs=0.06)
+    assert not dropped[:, 40:].any()
+    assert (noisy_depth(np.zeros((4, 4)), np.random.default_rng(0)) == 0).all()
+
+
+def test_camera_noise_is_seeded_and_bounded():
+    rgb = np.tile(np.linspace(0, 255, 64, dtype=np.uint8)[None, :, None], (48, 1, 3))
+    a = noisy_color(rgb, np.random.default_rng(3))
+    b = noisy_color(rgb, np.random.default_rng(3))
+    np.testing.assert_array_equal(a, b)
+    assert a.dtype == np.uint8 and a.shape == rgb.shape
+    assert np.abs(a.astype(int) - rgb.astype(int)).mean() < 30
+    assert not np.array_equal(a, rgb)
