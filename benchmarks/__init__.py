@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 from nocs_studio.errors import NocsError
 
-BENCHMARKS = ("fit", "eval")
+BENCHMARKS = ("fit", "eval", "view")
 
 
 def machine_info() -> dict:

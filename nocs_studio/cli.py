@@ -166,7 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
         "bench",
         help="run a benchmark and print JSON (figure, baseline in the same run, ratio, machine)",
     )
-    p.add_argument("name", metavar="NAME", help="benchmark name: fit, eval")
+    p.add_argument("name", metavar="NAME", help="benchmark name: fit, eval, view")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for a smoke run)")
     p.add_argument("--json", metavar="FILE", help="also write the JSON to FILE")
     p.set_defaults(func=_cmd_bench)

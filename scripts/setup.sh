@@ -57,5 +57,10 @@ if ! .venv/bin/python -m pip install -e ".$extras" >"$log" 2>&1; then
   echo "setup: pip install failed (full log: $log)" >&2
   exit 1
 fi
-.venv/bin/python -c 'import nocs_studio, open3d' || { echo "setup: the install did not import" >&2; exit 1; }
+# Browser tests drive Debian's Chromium through Playwright (never `playwright install`: it downloads).
+if [ "$want_test" = 1 ] && ! command -v chromium >/dev/null; then
+  apt_install chromium || echo "setup: no root: chromium not installed, browser tests will be skipped" >&2
+fi
+
+.venv/bin/python -c 'import nocs_studio, viewer, open3d' || { echo "setup: the install did not import" >&2; exit 1; }
 echo "setup: ready (.venv)" >&2

@@ -1,0 +1,109 @@
+"""Headless Chromium attached over CDP (see ../shared/BROWSER_TESTS.md), and a viewer to point it at.
+
+Chromium is started by us (Playwright's own launch adds flags that break it here) and skipped
+with a reason when it or playwright is missing. viser internals used by the tests live in
+``scene_node_exists`` only, so a viser upgrade changes one place.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import shutil
+import subprocess
+import tempfile
+import time
+
+import pytest
+
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--enable-unsafe-swiftshader", "--remote-debugging-port=0"]
+
+
+def _chromium() -> str | None:
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.fixture(scope="session")
+def browser():
+    """A Playwright browser connected to a headless Chromium of our own."""
+    binary = _chromium()
+    if binary is None:
+        pytest.skip("chromium is not installed (apt-get install -y chromium)")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
+    profile = tempfile.mkdtemp(prefix="nocs-e2e-")
+    proc = subprocess.Popen([binary, *FLAGS, f"--user-data-dir={profile}", "about:blank"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    port_file = pathlib.Path(profile, "DevToolsActivePort")
+    deadline = time.monotonic() + 30
+    while not (port_file.exists() and port_file.read_text().strip()):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            pytest.skip("chromium did not start (no DevToolsActivePort)")
+        time.sleep(0.05)
+    pw = sync_api.sync_playwright().start()
+    connected = pw.chromium.connect_over_cdp(f"http://127.0.0.1:{port_file.read_text().split()[0]}")
+    try:
+        yield connected
+    finally:
+        connected.close()
+        pw.stop()
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        shutil.rmtree(profile, ignore_errors=True)
+
+
+@pytest.fixture(scope="session")
+def viewer_app(tmp_path_factory):
+    """The viewer on a 4-frame REAL275-layout box scene (320x240) with GT and results."""
+    from nocs_studio.geometry import REAL275_INTRINSICS
+    from viewer.app import App
+    from viewer.box_scene import write_box_scene
+    from viewer.predictions import ResultsPredictions
+    from viewer.sources import open_source
+
+    scene = write_box_scene(tmp_path_factory.mktemp("e2e"), frames=4, intrinsics=REAL275_INTRINSICS.scaled(0.5))
+    source = open_source(scene.root, gts_dir=scene.gts_dir)
+    app = App(source, ResultsPredictions(scene.results_dir, source.frame_ids), port=0, point_budget=20_000)
+    yield app
+    app.stop()
+
+
+@pytest.fixture(scope="session")
+def shared_tab(browser, viewer_app):
+    """One tab on the viewer for all tests (each new tab costs seconds of shader compiling)."""
+    tab = browser.contexts[0].new_page()
+    tab.set_viewport_size({"width": 1280, "height": 800})
+    tab.goto(viewer_app.url)
+    tab.get_by_role("button", name="Play").wait_for(timeout=20_000)
+    yield tab
+    tab.close()
+
+
+@pytest.fixture()
+def page(shared_tab, viewer_app):
+    """The shared tab with the app back on frame 0, nothing selected, the layers as at start."""
+    viewer_app.controls.set_playing(False)
+    from viewer.display import LAYERS_OFF_AT_START
+
+    for name, box in viewer_app.controls.layers.items():
+        box.value = name not in LAYERS_OFF_AT_START
+    viewer_app.show_frame(0)
+    viewer_app.select(None)
+    shared_tab.get_by_text("scene_1/0000").first.wait_for(timeout=10_000)
+    return shared_tab
+
+
+def scene_node_exists(page, name: str, *, timeout_ms: int = 20_000) -> None:
+    """Wait until the client has mounted the scene node ``name`` (viser-internal lookup)."""
+    page.wait_for_function(
+        "(name) => !!window.__viserMutable?.nodeRefFromName?.[name]", arg=name, polling=50, timeout=timeout_ms)
+
+
+@pytest.fixture()
+def wait_for_node():
+    """``wait_for_node(page, name)``: see ``scene_node_exists``."""
+    return scene_node_exists

@@ -1,0 +1,115 @@
+"""The viewer in headless Chromium: load, frame changes, boxes, pixels, table selection, two tabs."""
+
+from __future__ import annotations
+
+import io
+import time
+
+import numpy as np
+import pytest
+
+from nocs_studio.categories import CLASS_COLORS
+
+pytestmark = pytest.mark.browser
+
+
+def _wait(predicate, timeout_s=10.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return predicate()
+
+
+def test_page_loads_with_controls_and_status(page, viewer_app):
+    page.get_by_text("scene_1/0000").first.wait_for(timeout=10_000)
+    assert page.get_by_role("button", name="Next").is_visible()
+    assert viewer_app.server.get_host() == "127.0.0.1"
+
+
+def test_step_and_slider_change_the_frame(page, viewer_app):
+    before = np.array(viewer_app.scene._points.points)
+    page.get_by_role("button", name="Next").click()
+    assert _wait(lambda: viewer_app.current.index == 1)
+    assert not np.array_equal(before, viewer_app.scene._points.points)
+    page.get_by_text("scene_1/0001").first.wait_for(timeout=10_000)
+    # The slider itself, by keyboard: one step right.
+    page.get_by_role("slider").first.focus()
+    page.keyboard.press("ArrowRight")
+    assert _wait(lambda: viewer_app.current.index == 2)
+    page.get_by_text("scene_1/0002").first.wait_for(timeout=10_000)
+
+
+def test_box_nodes_exist_for_each_detection(page, viewer_app, wait_for_node):
+    count = len(viewer_app.current.predictions.objects)
+    assert count == 3
+    for k in range(count):
+        wait_for_node(page, f"/scene/camera/det_{k}")
+        wait_for_node(page, f"/scene/camera/gt_{k}")
+    wait_for_node(page, "/scene/camera/points")
+
+
+def test_screenshot_shows_the_box_colours(page, viewer_app, wait_for_node):
+    from PIL import Image
+
+    viewer_app.controls.layers["points"].value = False  # only lines carry the class colours now
+    try:
+        wait_for_node(page, "/scene/camera/det_2")
+        page.screenshot()  # warm-up: the first draw waits for the shaders
+        time.sleep(1.0)
+        shot = np.asarray(Image.open(io.BytesIO(page.screenshot())).convert("RGB")).astype(int)
+    finally:
+        viewer_app.controls.layers["points"].value = True
+    canvas = shot[150:, 100:900]  # leave out the top-left toast and the control panel on the right
+    assert canvas.std() > 5, "the 3D view is blank"
+    for class_id in (5, 6, 1):  # laptop, mug, bottle
+        near = np.abs(canvas - np.array(CLASS_COLORS[class_id])).max(axis=-1) <= 40
+        assert near.sum() >= 20, f"no pixels of class {class_id}'s box colour"
+
+
+def test_selecting_an_object_fills_the_table(page, viewer_app):
+    page.get_by_text("laptop").first.wait_for(timeout=10_000)
+    page.get_by_role("combobox", name="Select object").click()
+    page.get_by_role("option", name="1: mug 0.70").click()
+    assert _wait(lambda: viewer_app.options.selected == 1)
+    page.get_by_text("vs GT 1").wait_for(timeout=10_000)
+    assert "rot err (deg): 6.0" in page.locator(".object-detail").inner_text()
+
+
+def test_two_tabs_stay_in_sync(page, browser, viewer_app):
+    other = browser.contexts[0].new_page()
+    try:
+        other.goto(viewer_app.url)
+        other.get_by_role("button", name="Play").wait_for(timeout=20_000)
+        page.get_by_role("button", name="Next").click()
+        assert _wait(lambda: viewer_app.current.index == 1)
+        other.get_by_text("scene_1/0001").first.wait_for(timeout=10_000)
+    finally:
+        other.close()
+
+
+def _screen_point(viewer_app, camera_point):
+    """Pixel of a camera-frame point in the browser's view (the client's camera, OpenCV convention)."""
+    import viser.transforms as vtf
+
+    from viewer.scene_panel import _CAMERA_TO_Z_UP
+
+    client = next(iter(viewer_app.server.get_clients().values()))
+    world = vtf.SO3(_CAMERA_TO_Z_UP).apply(np.asarray(camera_point, float))
+    camera = client.camera
+    local = vtf.SO3(camera.wxyz).inverse().apply(world - camera.position)
+    height, width = camera.image_height, camera.image_width
+    focal = (height / 2) / np.tan(camera.fov / 2)
+    return width / 2 + focal * local[0] / local[2], height / 2 + focal * local[1] / local[2]
+
+
+def test_clicking_a_box_in_3d_selects_it(page, viewer_app, wait_for_node):
+    wait_for_node(page, "/scene/camera/det_0_pick")
+    assert _wait(lambda: len(viewer_app.server.get_clients()) > 0)
+    time.sleep(0.5)  # let the client report its camera
+    laptop = viewer_app.current.predictions.objects[0]
+    u, v = _screen_point(viewer_app, laptop.rt[:3, 3])
+    page.mouse.click(u, v)
+    assert _wait(lambda: viewer_app.options.selected == 0), (u, v)
+    page.get_by_text("vs GT 0").wait_for(timeout=10_000)

@@ -1,0 +1,184 @@
+"""``App``: wires the frame source, the prediction source and the panels of one viser server."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import viser
+
+from nocs_studio.categories import CLASS_NAMES
+
+from .controls import Controls
+from .display import DisplayOptions, shown_detections
+from .frame_cache import FrameCache, PreparedFrame
+from .image_panel import ImagePanel
+from .object_rows import ObjectRow, object_rows
+from .object_table import ObjectTable
+from .predictions import PredictionSource
+from .scene_panel import ScenePanel
+from .sources import FrameSource
+
+
+class App:
+    """The inspection viewer of one frame source.
+
+    All GUI and scene state lives on the server, so every browser tab shows the same frame and
+    controls. Frame changes are serialised (viser runs callbacks in a thread pool).
+
+    Args:
+        source: the frames (``viewer.open_source``).
+        predictions: the detections (results pickles now, a model later), or None.
+        host: interface to bind; 127.0.0.1 keeps the data on this machine.
+        port: port (0 picks a free one; read ``port``).
+        cache_frames: prepared frames kept in memory.
+        point_budget: most points sent per frame.
+        panel_width: width of the 2D panel images in pixels.
+        prefetch: frames after the shown one to prepare in the background (0: none).
+        verbose: let viser print its banner.
+
+    Attributes:
+        server: the viser server.
+        cache: the prepared-frame cache.
+        last_update_s: seconds the last frame change took from the change to the scene update
+            being queued for sending.
+    """
+
+    def __init__(
+        self,
+        source: FrameSource,
+        predictions: PredictionSource | None = None,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        cache_frames: int = 32,
+        point_budget: int = 60_000,
+        panel_width: int = 320,
+        prefetch: int = 2,
+        verbose: bool = False,
+    ):
+        self.source = source
+        self.predictions = predictions
+        self.server = viser.ViserServer(host=host, port=port, label="NOCS Studio", verbose=verbose)
+        self.server.gui.configure_theme(control_width="large")
+        self.cache = FrameCache(source, predictions, max_frames=cache_frames, point_budget=point_budget,
+                                panel_width=panel_width)
+        self._lock = threading.RLock()
+        self._selected: int | None = None
+        self._rows_by_method: dict[tuple[int, str], tuple[ObjectRow, ...]] = {}
+        self.current: PreparedFrame | None = None
+        self.last_update_s = 0.0
+        self.prefetch = prefetch
+        self.frames_shown = 0
+
+        gui = self.server.gui
+        title = f"**{source.kind}**: `{source.root.name}` ({len(source)} frames)"
+        if predictions is not None:
+            title += f", detections from {predictions.name}"
+        self.title = gui.add_markdown(title)
+        self.controls = Controls(self.server, frame_count=len(source))
+        self.table = ObjectTable(self.server)
+        self.images = ImagePanel(self.server)
+        self.scene = ScenePanel(self.server, camera_to_world=source.camera_to_world)
+
+        @self.controls.on_frame
+        def _(index: int) -> None:
+            self.show_frame(index)
+
+        @self.controls.on_options
+        def _() -> None:
+            self.refresh()
+
+        @self.scene.on_pick
+        def _(index: int) -> None:
+            self.select(index)
+
+        @self.table.on_select
+        def _(selected: int | None) -> None:
+            with self._lock:
+                self._selected = selected
+                self._draw(update_table=False)
+
+        self.show_frame(0)
+
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        host = self.server.get_host()
+        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.port}"
+
+    @property
+    def options(self) -> DisplayOptions:
+        return self.controls.options(selected=self._selected)
+
+    def show_frame(self, index: int) -> PreparedFrame:
+        """Show frame ``index`` (also moves the slider); returns what is shown."""
+        start = time.perf_counter()
+        with self._lock:
+            if int(self.controls.frame.value) != index:
+                self.controls.frame.value = index  # fires on_frame, which lands here again
+                return self.current
+            self.current = self.cache.get(index)
+            self._draw(update_table=True)
+            self.frames_shown += 1
+            self.last_update_s = time.perf_counter() - start
+        if self.prefetch:
+            self.cache.prefetch([(index + k) % len(self.source) for k in range(1, self.prefetch + 1)])
+        return self.current
+
+    def refresh(self) -> None:
+        """Redraw the current frame with the current controls."""
+        with self._lock:
+            if self.current is not None:
+                self._draw(update_table=True)
+
+    def select(self, index: int | None) -> None:
+        """Select detection ``index`` of the current frame (None clears), as the table does."""
+        self.table.select_index(index)
+
+    def _draw(self, *, update_table: bool) -> None:
+        prepared = self.current
+        if update_table:
+            unselected = self.controls.options(selected=None)
+            shown = set(shown_detections(prepared, unselected))
+            self._selected = self.table.set_rows([r for r in self._rows(prepared, unselected.iou_method)
+                                                  if r.index in shown])
+        options = self.options
+        self.scene.update(prepared, options)
+        self.images.update(prepared, options)
+        self.controls.status.content = self._status(prepared)
+
+    def _rows(self, prepared: PreparedFrame, iou_method: str) -> tuple[ObjectRow, ...]:
+        """The table rows under ``iou_method`` (the prepared ones are "exact"; others are computed)."""
+        if iou_method == "exact" or prepared.predictions is None:
+            return prepared.rows
+        key = (prepared.index, iou_method)
+        if key not in self._rows_by_method:
+            if len(self._rows_by_method) > 64:
+                self._rows_by_method.clear()
+            self._rows_by_method[key] = tuple(object_rows(prepared.predictions.objects, prepared.gt,
+                                                          iou_method=iou_method))
+        return self._rows_by_method[key]
+
+    def _status(self, prepared: PreparedFrame) -> str:
+        where = f"Frame {prepared.index + 1}/{len(self.source)} `{prepared.frame_id}`"
+        if prepared.error is not None:
+            return f"{where}  \n**unreadable**: {prepared.error}"
+        if self.predictions is None:
+            return where
+        if prepared.predictions is None:
+            return f"{where}  \nno detections for this frame"
+        counts: dict[str, int] = {}
+        for obj in prepared.predictions.objects:
+            counts[CLASS_NAMES[obj.class_id]] = counts.get(CLASS_NAMES[obj.class_id], 0) + 1
+        summary = ", ".join(f"{n} {name}" for name, n in counts.items()) or "none"
+        return f"{where}  \ndetections: {summary}"
+
+    def stop(self) -> None:
+        """Stop playback and the server (frees the port)."""
+        self.controls.stop()
+        self.cache.close()
+        self.server.stop()
