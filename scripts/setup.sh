@@ -10,6 +10,8 @@ cd "$(dirname "$0")/.."
 want_test=0
 [ "${1:-}" = "--test" ] && want_test=1
 PYTHON=${PYTHON:-python3}
+TORCH_VERSION=${TORCH_VERSION:-2.14.1}
+TORCHVISION_VERSION=${TORCHVISION_VERSION:-0.29.1}
 
 as_root() {
   if [ "$(id -u)" = 0 ]; then "$@"
@@ -52,7 +54,10 @@ fi
 extras=""
 [ "$want_test" = 1 ] && extras="[test]"
 log=.venv/pip-install.log
-if ! .venv/bin/python -m pip install -e ".$extras" >"$log" 2>&1; then
+# The torch pair is pinned here (pyproject only asks for a range) so that every machine gets the
+# same, tested build; pip skips it when it is already installed.
+if ! { .venv/bin/python -m pip install "torch==$TORCH_VERSION" "torchvision==$TORCHVISION_VERSION" &&
+       .venv/bin/python -m pip install -e ".$extras"; } >"$log" 2>&1; then
   grep -v '^WARNING: Location' "$log" | tail -n 30 >&2
   echo "setup: pip install failed (full log: $log)" >&2
   exit 1

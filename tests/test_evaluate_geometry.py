@@ -57,7 +57,6 @@ def test_nocs2019_quirk_reduces_over_each_corners_coordinates():
 
 
 def test_exact_iou_of_a_cube_and_its_45_degree_turn_is_one_over_sqrt2():
-    pytest.importorskip("nocs_studio.geometry.box_iou")
     # The cross-section is a square and its 45-degree turn: the octagon of area 2(sqrt2 - 1).
     turned = _pose([0.1, 0, 1.5], rotation_about_y(np.pi / 4), 0.2)
     upright = _pose([0.1, 0, 1.5], scale=0.2)
@@ -75,8 +74,6 @@ def test_symmetry_rotations_start_at_identity_and_step_18_degrees():
 
 @pytest.mark.parametrize("method", ["fixed", "nocs2019", "exact"])
 def test_symmetric_object_yawed_by_a_grid_angle_has_iou_one_and_no_rotation_error(method):
-    if method == "exact":
-        pytest.importorskip("nocs_studio.geometry.box_iou")
     rng = np.random.default_rng(7)
     rotation = random_rotation(rng)
     scales = np.array([0.3, 0.8, 0.5]) / np.linalg.norm([0.3, 0.8, 0.5])

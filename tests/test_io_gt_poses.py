@@ -17,7 +17,6 @@ from nocs_studio.io.obj_models import write_bbox_extents
 
 from test_io_dataset import SCALE, RenderedBox, box_pose, camera_boxes, real_boxes, write_box_frame
 
-pytest.importorskip("nocs_studio.geometry.similarity")
 
 
 def _assert_pose_close(rt: np.ndarray, expected) -> None:
