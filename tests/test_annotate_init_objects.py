@@ -1,0 +1,76 @@
+"""Click initialisation: a known box's position, yaw and size recovered from the fused scene."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from annotate.init_objects import InitError, click_to_world, init_box_from_click
+from annotate.reconstruct import reconstruct
+from annotate.sim_scan import simulate_tabletop_scan
+from nocs_studio.categories import CAN, MUG
+from nocs_studio.geometry import CAMERA_INTRINSICS, project, transform_points
+
+
+@pytest.fixture(scope="module")
+def scene():
+    scan = simulate_tabletop_scan(frames=12, intrinsics=CAMERA_INTRINSICS.scaled(0.5), with_poses=True, seed=5)
+    return scan, reconstruct(scan.sequence)
+
+
+def _long_axis_angle_deg(pose_a: np.ndarray, size_a: np.ndarray, pose_b: np.ndarray, size_b: np.ndarray) -> float:
+    """Angle between the two boxes' longer horizontal axes, modulo 180 degrees."""
+    axis_a = pose_a[:3, 0] if size_a[0] >= size_a[2] else pose_a[:3, 2]
+    axis_b = pose_b[:3, 0] if size_b[0] >= size_b[2] else pose_b[:3, 2]
+    return float(np.degrees(np.arccos(np.clip(abs(axis_a @ axis_b), 0.0, 1.0))))
+
+
+@pytest.mark.parametrize("with_normals, size_tolerance", [(True, 0.004), (False, 0.008)])
+def test_clicked_boxes_are_recovered(scene, with_normals, size_tolerance):
+    scan, result = scene
+    normals = result.measured_normals if with_normals else None
+    for box in scan.boxes:
+        click = box.center + np.array([0.01, box.size_m[1] / 2, -0.01])  # on the top face, off centre
+        init = init_box_from_click(result.measured_points, click, result.plane, normals=normals, class_id=MUG)
+        np.testing.assert_allclose(init.world_pose[:3, 3], box.center, atol=size_tolerance)
+        assert init.size_m[1] == pytest.approx(box.size_m[1], abs=size_tolerance)
+        np.testing.assert_allclose(sorted(init.size_m[[0, 2]]), sorted(box.size_m[[0, 2]]), atol=size_tolerance)
+        assert _long_axis_angle_deg(init.world_pose, init.size_m, box.world_pose, box.size_m) < 3.0
+        np.testing.assert_allclose(init.world_pose[:3, 1], scan.up, atol=0.01)  # upright
+        # the segment is this box's points only: all inside the (slightly grown) true box
+        local = transform_points(np.linalg.inv(box.world_pose), result.measured_points[init.point_index])
+        assert np.all(np.abs(local) < box.size_m / 2 + 0.015)
+
+
+def test_a_pixel_click_through_the_frame_depth(scene):
+    scan, result = scene
+    box = scan.boxes[0]
+    frame = scan.sequence[3]
+    top = box.center + np.array([0.0, box.size_m[1] / 2, 0.0])
+    u, v = project(transform_points(np.linalg.inv(scan.camera_to_world[3]), top[None]), frame.intrinsics)[0]
+    click = click_to_world(u, v, frame.depth_m, frame.intrinsics, result.camera_to_world[3])
+    assert np.linalg.norm(click - top) < 0.01
+    init = init_box_from_click(result.measured_points, click, result.plane)
+    np.testing.assert_allclose(init.world_pose[:3, 3], box.center, atol=0.01)
+
+
+def test_symmetric_classes_snap_yaw_and_equal_extents(scene):
+    scan, result = scene
+    box = scan.boxes[1]
+    click = box.center + [0, box.size_m[1] / 2, 0]
+    init = init_box_from_click(result.measured_points, click, result.plane, class_id=CAN)
+    assert init.yaw_rad == 0.0 and init.size_m[0] == init.size_m[2]
+    assert init.size_m[0] == pytest.approx((box.size_m[0] + box.size_m[2]) / 2, abs=0.008)
+
+
+def test_a_click_on_the_bare_table_is_refused(scene):
+    scan, result = scene
+    occupied = np.stack([b.center[[0, 2]] for b in scan.boxes])
+    # a table point at least 25 cm from every box
+    candidates = np.stack(np.meshgrid(np.linspace(-0.55, 0.55, 23), np.linspace(-0.4, 0.4, 17)), -1).reshape(-1, 2)
+    far = candidates[np.min(np.linalg.norm(candidates[:, None] - occupied[None], axis=2), axis=1) > 0.5]
+    assert len(far)
+    with pytest.raises(InitError, match="no points above the support plane"):
+        init_box_from_click(result.measured_points, np.array([far[0][0], 0.0, far[0][1]]), result.plane, radius_m=0.2)
+    with pytest.raises(InitError, match="no depth at pixel"):
+        click_to_world(5, 5, np.zeros((240, 320)), CAMERA_INTRINSICS.scaled(0.5), np.eye(4))
