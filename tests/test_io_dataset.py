@@ -187,6 +187,28 @@ def test_real_scene_as_sequence(nocs_root):
         open_nocs_sequence(nocs_root / "real/test")
 
 
+def test_sequence_camera_poses_from_poses_txt(nocs_root):
+    from nocs_studio.io.camera_poses import read_camera_poses, write_camera_poses
+
+    scene = nocs_root / "real/test/scene_2"
+    write_box_frame(scene, "0001", real_boxes(), intrinsics=REAL275_INTRINSICS.scaled(SCALE))
+    assert open_nocs_sequence(scene).camera_to_world is None  # no poses.txt
+    poses = np.stack([np.eye(4)] * 3)
+    poses[:, :3, 3] = [[0.0, 0.0, 0.0], [0.1, 0.2, 0.3], [1.0, 2.0, 3.0]]
+    poses[1, :3, :3] = rotation_from_axis_angle((0, 0, 1), 0.25)
+    write_camera_poses(scene / "poses.txt", poses)
+    np.testing.assert_array_equal(read_camera_poses(scene / "poses.txt"), poses)  # full precision
+    np.testing.assert_array_equal(open_nocs_sequence(scene).camera_to_world, poses[:2])  # line k: frame k
+    write_camera_poses(scene / "poses.txt", poses[:1])
+    with pytest.raises(DataError, match="holds 1 poses, but the folder has frame 0001"):
+        open_nocs_sequence(scene)
+    (scene / "poses.txt").write_text("\n".join(" ".join(repr(float(v)) for v in row) for pose in poses[:2] for row in pose) + "\n")
+    np.testing.assert_array_equal(open_nocs_sequence(scene).camera_to_world, poses[:2])  # 4 lines of 4 per pose
+    (scene / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0 0 0 0 1\n1 2 3\n")
+    with pytest.raises(DataError, match="line 2: expected 16 numbers"):
+        open_nocs_sequence(scene)
+
+
 def _gt_for(boxes: list[RenderedBox], *, with_ids: bool) -> FrameGroundTruth:
     objects = [b for b in boxes if b.line.class_id > 0]
     return FrameGroundTruth(

@@ -136,3 +136,19 @@ def test_a_frame_never_repeats_a_model():
         assert all(s.split == "train" for s in shapes)
     tiny = FrameRecipe(objects=(6, 6), distractors=(3, 3), pool_sizes={"train": 1, "val": 1, "test": 1})
     assert len(draw_shapes("train", np.random.default_rng(0), tiny)) == 9  # runs out, repeats, ends
+
+
+def test_a_folder_is_synced_once_for_its_data_and_once_for_its_meta_files(tmp_path, monkeypatch):
+    import os
+
+    import nocs_studio.io.atomic as atomic
+
+    fsyncs, syncs = [], []
+    real_fsync, real_sync = os.fsync, atomic._sync_filesystems
+    monkeypatch.setattr(atomic.os, "fsync", lambda fd: (fsyncs.append(fd), real_fsync(fd))[1])
+    monkeypatch.setattr(atomic, "_sync_filesystems", lambda folders: (syncs.append(set(folders)), real_sync(folders))[1])
+    generate_dataset(tmp_path, **{**ARGS, "count": 3})
+    assert len(fsyncs) == 2  # generate.json and its folder; the 3 frames' ~30 files add none
+    assert len(syncs) == 2 and frame_files(tmp_path, "val", 0).folder in syncs[1]  # data, then the meta files
+    assert all(frame_files(tmp_path, "val", i).meta.is_file() for i in range(3))
+    assert not list(tmp_path.rglob("*.tmp"))  # every temporary file was renamed into place

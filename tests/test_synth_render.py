@@ -247,3 +247,28 @@ def test_shadow_receivers_hold_every_shadowed_pixel():
     shadowed = (~lit.all(axis=0)).reshape(K.height, K.width)
     assert shadowed.sum() > 100
     assert not (shadowed & ~candidates).any()
+
+
+def test_block_sampled_shadows_match_full_shadow_rays():
+    """One shadow ray per 2x2 block: exact on the traced pixels, the same shadows up to their edges."""
+    from nocs_studio.synth.render import _ObjectScene, block_visibility
+    from nocs_studio.synth.shading import visibility
+
+    lighting = Lighting((Light(np.array([-0.6, -1.0, 0.8]), np.full(3, 0.7)), Light(np.array([0.5, -1.4, 1.8]), np.full(3, 0.3))), np.full(3, 0.15), UP)
+    table = _plane_background([0.0, -1.0, 0.0], 0.3, lighting=lighting)
+    shape = make_shape(MUG, 3)
+    rotation = rotation_from_axis_angle([1.0, 0.0, 0.0], np.pi)
+    obj = _place(shape, rotation, np.array([0.0, 0.3 - shape.scale_m * shape.extents[1] / 2, 1.0]), instance_id=1)
+    scene = _ObjectScene([obj]).scene
+    mask = table.depth_m > 0
+    mask[40:60, 50:70] = False  # a hole, like the pixels an object covers
+    points = (pixel_rays(K) * table.depth_m.reshape(-1, 1))[mask.reshape(-1)]
+    normals = table.normals.reshape(-1, 3).astype(float)[mask.reshape(-1)]
+    full = visibility(scene, points, normals, lighting)
+    blocks = block_visibility(scene, points, normals, lighting, mask, step=2)
+    assert (~full).sum() > 100  # there are shadows
+    rows, cols = np.nonzero(mask)
+    top_left = (rows % 2 == 0) & (cols % 2 == 0)
+    np.testing.assert_array_equal(blocks[:, top_left], full[:, top_left])
+    assert (blocks != full).mean() < 0.01  # only along the shadow edges
+    np.testing.assert_array_equal(block_visibility(scene, points, normals, lighting, mask, step=1), full)

@@ -9,7 +9,8 @@
 CAMERA frames use the CAMERA camera and, when ``NNNN_composed.png`` exists, the composed depth
 (real background + objects) as the frame's depth; the object-only ``_depth.png`` stays available
 through ``NocsDataset.object_depth``. REAL frames use the REAL275 camera. Images that are a 4:3
-rescaling of 640x480 get the preset rescaled (``Intrinsics.scaled``).
+rescaling of 640x480 get the preset rescaled (``Intrinsics.scaled``). A frame folder with a
+``poses.txt`` (``camera_poses``) gives its ``Sequence`` the camera-to-world poses.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import numpy as np
 from ..errors import DataError
 from ..frames import Frame, FrameLabels, InstanceLabel, Sequence
 from ..geometry import CAMERA_INTRINSICS, REAL275_INTRINSICS, Intrinsics, ObjectPose
+from .camera_poses import POSES_FILE, read_camera_poses
 from .gt_pickles import FrameGroundTruth, find_gt_pickle, gt_split_name, read_gt_pickle
 from .meta import MetaLine, read_meta
 from .nocs_files import read_color, read_composed_depth, read_coord, read_depth, read_mask
@@ -333,7 +335,22 @@ class NocsDataset:
         indices = [i for i, r in enumerate(self.records) if r.frame_id.rpartition("/")[0] == folder]
         if not indices:
             raise ValueError(f"no folder {folder!r} in the dataset (have {', '.join(folders[:5])}...)")
-        return Sequence([self.frame_ids[i] for i in indices], lambda i: self.load_frame(indices[i]))
+        return Sequence(
+            [self.frame_ids[i] for i in indices],
+            lambda i: self.load_frame(indices[i]),
+            camera_to_world=self._camera_poses(indices),
+        )
+
+    def _camera_poses(self, indices: list[int]) -> np.ndarray | None:
+        """The frames' camera-to-world poses from their folder's ``poses.txt`` (line k: frame k), or None."""
+        path = self.records[indices[0]].files.folder / POSES_FILE
+        if not path.is_file():
+            return None
+        poses = read_camera_poses(path)
+        numbers = [int(self.records[i].files.prefix) for i in indices]
+        if max(numbers) >= len(poses):
+            raise DataError(path, f"holds {len(poses)} poses, but the folder has frame {max(numbers):04d}")
+        return poses[numbers]
 
 
 def _check_size(path: Path, array: np.ndarray, shape: tuple[int, int]) -> None:

@@ -11,7 +11,12 @@ Pipeline, one module per step:
   the background (``materials``, ``textures``, ``shading``), ``sensor_noise`` for realism;
 - ``compose``: one labelled frame; ``writer``: the public CAMERA layout; ``generate``: the
   deterministic, sharded, resumable dataset driver behind ``nocs-studio generate``;
-  ``preview``: contact sheets; ``consistency``: re-fitted poses against the stored GT.
+  ``preview``: contact sheets; ``consistency``: re-fitted poses against the stored GT;
+- ``sequence``: static tabletop scenes filmed along a hand-held ``trajectory``, in the REAL275
+  layout with per-frame camera poses (``generate --sequence``, ``generate_sequence``);
+- ``shapes.importer``: mesh files (OBJ/PLY/GLB, the public ``obj_models``) canonicalised to NOCS
+  (``generate --meshes``); ``real_backgrounds``: real RGB-D frames as backgrounds
+  (``generate --backgrounds``).
 
 Heavy libraries (open3d, opencv) are imported inside the functions that need them.
 """

@@ -23,6 +23,7 @@ class Background:
         normals: (H, W, 3) camera-frame unit normals, or None to estimate them from the depth.
         camera_to_world: (4, 4) pose of the camera in the scene, when known.
         name: where it came from (for messages and provenance).
+        measured: the depth is a real sensor's (sensor noise is then added to the objects only).
     """
 
     rgb: np.ndarray
@@ -33,6 +34,7 @@ class Background:
     normals: np.ndarray | None = None
     camera_to_world: np.ndarray | None = None
     name: str = ""
+    measured: bool = False
 
     def surface_normals(self) -> np.ndarray:
         """(H, W, 3) camera-frame normals: the stored ones or ones estimated from the depth."""

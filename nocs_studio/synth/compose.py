@@ -13,6 +13,7 @@ from .placement import SupportPlane, floating_poses, place_on_plane
 from .render import Rendering, SceneObject, render
 from .sensor_noise import noisy_color, noisy_depth
 from .shapes import ShapeInstance, make_shape, nth_instance_id
+from .shapes.importer import load_entry, open_mesh_library
 
 
 @dataclass(frozen=True)
@@ -30,6 +31,11 @@ class FrameRecipe:
             than ``objects[1] + distractors[1]`` (models are distinct within a frame).
         supersample: rays per pixel side for the colour.
         sensor_noise: add depth and camera noise to the colour and composed depth.
+        meshes: a folder of mesh files (``shapes.importer.find_meshes``): the classes found
+            there are drawn from its meshes (all of them, whatever the split), the others stay
+            procedural.
+        backgrounds: a folder of real RGB-D frames (``real_backgrounds``) to use instead of
+            procedural rooms.
     """
 
     context: bool = True
@@ -39,6 +45,8 @@ class FrameRecipe:
     pool_sizes: dict[str, int] = field(default_factory=lambda: {"train": 150, "val": 25, "test": 25})
     supersample: int = 1
     sensor_noise: bool = True
+    meshes: str | None = None
+    backgrounds: str | None = None
 
 
 @dataclass(frozen=True)
@@ -69,13 +77,16 @@ def draw_shapes(split: str, rng: np.random.Generator, recipe: FrameRecipe) -> li
     distractors = int(rng.integers(recipe.distractors[0], recipe.distractors[1] + 1))
     distractors = max(distractors, recipe.min_total - count)
     classes = [int(c) for c in rng.choice(OBJECT_CLASS_IDS, size=count)] + [0] * distractors
+    library = open_mesh_library(recipe.meshes) if recipe.meshes else None
+    imported = {c: library.of_class(c) for c in set(classes)} if library else {}
     chosen: list[tuple[int, int]] = []
     for c in classes:  # distinct models: a frame never shows the same model twice
-        n = int(rng.integers(pool))
-        while (c, n) in chosen and sum(k == c for k, _ in chosen) < pool:  # a tiny pool may run out
-            n = int(rng.integers(pool))
+        size = len(imported[c]) if imported.get(c) else pool
+        n = int(rng.integers(size))
+        while (c, n) in chosen and sum(k == c for k, _ in chosen) < size:  # a tiny pool may run out
+            n = int(rng.integers(size))
         chosen.append((c, n))
-    return [make_shape(c, nth_instance_id(split, n)) for c, n in chosen]
+    return [load_entry(imported[c][n]) if imported.get(c) else make_shape(c, nth_instance_id(split, n)) for c, n in chosen]
 
 
 def compose_frame(
@@ -123,6 +134,8 @@ def compose_frame(
         if recipe.sensor_noise:
             rgb = noisy_color(rendering.rgb, rng)
             depth = noisy_depth(rendering.depth_m, rng, dropout=rendering.depth_dropout)
+            if background.measured:  # a real background's depth has its own noise already
+                depth = np.where(rendering.instance_ids > 0, depth, rendering.depth_m)
         else:
             rgb, depth = rendering.rgb, rendering.depth_m
         return SyntheticFrame(rgb, depth, rendering.object_depth_m, rendering, tuple(visible), handles)

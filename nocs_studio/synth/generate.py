@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
 from multiprocessing import get_context
@@ -22,13 +23,17 @@ import numpy as np
 
 from ..errors import DataError, NocsError
 from ..geometry import CAMERA_INTRINSICS, Intrinsics
-from ..io.atomic import atomic_write_text
+from ..io.atomic import atomic_write_text, deferred_sync
+from ..io.meta import MetaLine, write_meta
+from .background import Background
 from .compose import FrameRecipe, compose_frame
-from .placement import detect_support_plane
+from .placement import SupportPlane, detect_support_plane
+from .real_backgrounds import open_background_folder
 from .scenes import sample_tabletop
 from .shapes import SPLITS
 from .shapes.catalog import SHAPE_STREAM
-from .writer import FRAMES_PER_FOLDER, frame_is_complete, write_frame
+from .shapes.importer import open_mesh_library
+from .writer import FRAMES_PER_FOLDER, frame_files, frame_is_complete, frame_meta_lines, write_frame_data
 
 CONFIG_NAME = "generate.json"
 FORMAT_VERSION = 1
@@ -69,8 +74,12 @@ def _settings(seed: int, context: bool, scale: float, recipe: FrameRecipe) -> di
         "context": bool(context),
         "width": k.width,
         "height": k.height,
-        "recipe": {key: value for key, value in asdict(recipe).items() if key != "context"},
+        "recipe": {key: value for key, value in asdict(recipe).items() if key not in ("context", "meshes", "backgrounds")},
     }
+    if recipe.meshes:
+        settings["meshes"] = {"folder": recipe.meshes, "digest": open_mesh_library(recipe.meshes).digest()}
+    if recipe.backgrounds:
+        settings["backgrounds"] = {"folder": recipe.backgrounds, "frames": len(open_background_folder(recipe.backgrounds))}
     return json.loads(json.dumps(settings))  # tuples as lists: compares equal to a file read back
 
 
@@ -107,21 +116,52 @@ def generate_folder(out_dir: str, split: str, folder: int, count: int, seed: int
         return 0, len(indices)
     intrinsics = _intrinsics(scale)
     code = _split_code(split)
-    scene = sample_tabletop(np.random.default_rng([seed, code, _BACKGROUND, folder]), intrinsics=intrinsics)
-    support = detect_support_plane(scene.background, seed=seed) if context else None
-    for index in todo:
-        rng = np.random.default_rng([seed, code, _FRAME, index])
-        frame = compose_frame(scene.background, support, split, rng, recipe=recipe)
-        attempt = 0
-        while frame is None:  # this background has no room left: a frame-specific one instead
-            if attempt == 20:
-                raise RuntimeError(f"no background fitted {recipe.min_total} objects for frame {index}")
-            backup = sample_tabletop(np.random.default_rng([seed, code, _FALLBACK, index, attempt]), intrinsics=intrinsics)
-            backup_support = detect_support_plane(backup.background, seed=seed) if context else None
-            frame = compose_frame(backup.background, backup_support, split, rng, recipe=recipe)
-            attempt += 1
-        write_frame(out_dir, split, index, frame)
+    if recipe.backgrounds:
+        real = open_background_folder(recipe.backgrounds)
+
+        def backup(index: int, attempt: int) -> Background:  # the next real frames, in turn
+            return real.background((folder + 1 + attempt) % len(real), intrinsics)
+
+        background = real.background(folder % len(real), intrinsics)
+    else:
+        def backup(index: int, attempt: int) -> Background:
+            return sample_tabletop(np.random.default_rng([seed, code, _FALLBACK, index, attempt]), intrinsics=intrinsics).background
+
+        background = sample_tabletop(np.random.default_rng([seed, code, _BACKGROUND, folder]), intrinsics=intrinsics).background
+    support = detect_support_plane(background, seed=seed) if context else None
+    # the folder's data files in one sync, then the meta files that mark the frames complete
+    with deferred_sync():
+        metas = [(index, _write_frame_data(background, support, backup, split, seed, index, recipe, out_dir)) for index in todo]
+    with deferred_sync():
+        for index, lines in metas:
+            write_meta(frame_files(out_dir, split, index).meta, lines)
     return len(todo), len(indices) - len(todo)
+
+
+def _write_frame_data(
+    background: Background, support: SupportPlane | None, backup: Callable[[int, int], Background],
+    split: str, seed: int, index: int, recipe: FrameRecipe, out_dir: str,
+) -> list[MetaLine]:
+    """Compose frame ``index`` on the folder's background (else on ``backup(index, attempt)``), write its data.
+
+    Returns:
+        The frame's meta lines (written by the caller once the data is synced).
+    """
+    rng = np.random.default_rng([seed, _split_code(split), _FRAME, index])
+    frame = compose_frame(background, support, split, rng, recipe=recipe)
+    attempt = 0
+    while frame is None:  # this background has no room left: another one for this frame
+        if attempt == 20:
+            if recipe.backgrounds:  # the user's frames: say what they lack
+                raise DataError(recipe.backgrounds, f"no background frame had room for {recipe.min_total} objects on a "
+                                f"table seen from above (frame {index}); use frames that show a free tabletop")
+            raise RuntimeError(f"no background fitted {recipe.min_total} objects for frame {index}")
+        other = backup(index, attempt)
+        other_support = detect_support_plane(other, seed=seed) if recipe.context else None
+        frame = compose_frame(other, other_support, split, rng, recipe=recipe)
+        attempt += 1
+    write_frame_data(out_dir, split, index, frame)
+    return frame_meta_lines(frame)
 
 
 def generate_dataset(
@@ -135,6 +175,8 @@ def generate_dataset(
     shard: tuple[int, int] = (0, 1),
     scale: float = 1.0,
     recipe: FrameRecipe | None = None,
+    meshes: str | Path | None = None,
+    backgrounds: str | Path | None = None,
     progress: bool = True,
 ) -> GenerateSummary:
     """Generate (or complete) ``count`` frames of ``split`` under ``out_dir`` in the CAMERA layout.
@@ -149,6 +191,12 @@ def generate_dataset(
         shard: (i, n): this run makes the folders f with f % n == i.
         scale: image size relative to 640x480 (the CAMERA camera, rescaled).
         recipe: frame contents; the default ``FrameRecipe`` otherwise.
+        meshes: a folder of mesh files (OBJ/PLY/GLB, or the public ``obj_models`` layout): the
+            classes found there are drawn from them (``FrameRecipe.meshes``). Every file is
+            checked before anything is written.
+        backgrounds: a folder of real RGB-D frames (``real_backgrounds``) instead of procedural
+            rooms: folder f of the dataset uses frame f mod N. The frames it needs are read
+            before anything is written.
         progress: show a tqdm progress bar.
 
     Raises:
@@ -165,9 +213,19 @@ def generate_dataset(
     if not 0 <= shard[0] < shard[1]:
         raise NocsError(f"shard {shard[0]}/{shard[1]}: need 0 <= i < n")
     recipe = replace(recipe or FrameRecipe(), context=context)
+    if meshes is not None:
+        recipe = replace(recipe, meshes=str(Path(meshes).resolve()))
+    if recipe.meshes:
+        open_mesh_library(recipe.meshes, validate=True)  # a bad mesh stops the run before it writes
+    if backgrounds is not None:
+        recipe = replace(recipe, backgrounds=str(Path(backgrounds).resolve()))
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise DataError(out, "exists and is not a folder")
+    if recipe.backgrounds:  # every real frame this run uses must read (before anything is written)
+        real = open_background_folder(recipe.backgrounds)
+        for i in sorted({f % len(real) for f in range(math.ceil(count / FRAMES_PER_FOLDER)) if f % shard[1] == shard[0]}):
+            real.frame(i)
     split_dir = out / "camera" / split
     _check_or_write_settings(split_dir, _settings(seed, context, scale, recipe))
 

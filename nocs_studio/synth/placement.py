@@ -152,6 +152,7 @@ def place_on_plane(
     margin_m: float = 0.01,
     attempts: int = 60,
     min_depth_m: float = 0.3,
+    foot_mask: np.ndarray | None = None,
 ) -> list[ObjectPose | None]:
     """Stand each shape on the support plane, inside the view, without overlaps.
 
@@ -160,13 +161,17 @@ def place_on_plane(
     axis that holds the whole object) lies on visible free plane pixels and keeps ``margin_m``
     from the footprints placed before; its lowest vertex touches the plane exactly.
 
+    Args:
+        foot_mask: (H, W) bool pixels where a footprint's centre may go (default: the support
+            mask); the whole footprint must still lie on the support mask.
+
     Returns:
         One pose per shape, None where no free spot was found in ``attempts`` tries.
     """
     normal = support.normal
     basis = _basis_on_plane(normal)
     h, w = support.mask.shape
-    mask_pixels = np.flatnonzero(support.mask)
+    mask_pixels = np.flatnonzero(support.mask if foot_mask is None else support.mask & foot_mask)
     rays = pixel_rays(intrinsics)
     angles = np.linspace(0.0, 2.0 * np.pi, 16, endpoint=False)
     ring = np.stack([np.cos(angles), np.zeros_like(angles), np.sin(angles)], axis=1) @ basis.T  # unit circle on the plane

@@ -9,11 +9,12 @@ optionally supersampled with extra rays per pixel (labels stay those of the pixe
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from ..categories import MUG
-from ..geometry import Intrinsics, ObjectPose, backproject_image, project, transform_points
+from ..geometry import Intrinsics, ObjectPose, project, transform_points
 from .background import Background
 from .materials import Material
 from .shading import Lighting, linear_from_srgb, shade, shadow_ratio, srgb_from_linear, visibility
@@ -78,11 +79,19 @@ def pixel_rays(intrinsics: Intrinsics, offset: tuple[float, float] = (0.0, 0.0))
     """(H * W, 3) ray directions with z = 1 through the pixels (row-major), shifted by ``offset``.
 
     With z = 1 a ray's hit distance is the z-depth (open3d measures it in direction lengths).
+    The array is cached per camera and read-only (every frame of a dataset shares it).
     """
+    return _pixel_rays(intrinsics, (float(offset[0]), float(offset[1])))
+
+
+@lru_cache(maxsize=16)
+def _pixel_rays(intrinsics: Intrinsics, offset: tuple[float, float]) -> np.ndarray:
     v, u = np.mgrid[0 : intrinsics.height, 0 : intrinsics.width].astype(np.float64)
     x = (u.ravel() + offset[0] - intrinsics.cx) / intrinsics.fx
     y = (v.ravel() + offset[1] - intrinsics.cy) / intrinsics.fy
-    return np.stack([x, y, np.ones_like(x)], axis=1)
+    rays = np.stack([x, y, np.ones_like(x)], axis=1)
+    rays.setflags(write=False)
+    return rays
 
 
 @dataclass
@@ -137,7 +146,9 @@ class _ObjectScene:
         uv = result["primitive_uvs"].numpy()[local].astype(np.float64)
         face_normal = result["primitive_normals"].numpy()[local].astype(np.float64)
         bary = np.stack([1.0 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], axis=1)
-        obj_index = np.array([self.geometry_to_object[g] for g in geometry.tolist()], dtype=np.int64) if len(local) else np.zeros(0, np.int64)
+        table = np.full(max(self.geometry_to_object, default=-1) + 1, -1, dtype=np.int64)
+        table[list(self.geometry_to_object)] = list(self.geometry_to_object.values())
+        obj_index = table[geometry] if len(local) else np.zeros(0, np.int64)
         points = t_hit[local, None].astype(np.float64) * rays[local]
 
         k = len(index)
@@ -239,6 +250,44 @@ def shadow_receivers(objects: list[SceneObject], lighting: Lighting, background:
     return np.repeat(np.repeat(dilated, step, axis=0), step, axis=1)[:h, :w]
 
 
+SHADOW_STEP = 2
+"""Shadow rays of background surfaces are traced from one pixel per ``SHADOW_STEP`` x
+``SHADOW_STEP`` block (its top-left one), whose result the whole block shares: they cost as
+much as the rest of a frame, this needs a quarter of them, and shadow edges get 2 pixels
+coarse. Object pixels always get their own rays."""
+
+
+def block_visibility(scene, points: np.ndarray, normals: np.ndarray, lighting: Lighting, mask: np.ndarray, *, step: int = SHADOW_STEP) -> np.ndarray:
+    """``visibility`` of the pixels of ``mask`` (H, W), traced on one pixel per ``step`` block.
+
+    Args:
+        scene: the occluders (an open3d ``RaycastingScene``).
+        points: (N, 3) camera-frame points of the mask's pixels, in row-major order.
+        normals: (N, 3) their outward normals.
+        lighting: the lights.
+        mask: (H, W) bool, the pixels that ``points`` belong to.
+
+    Returns:
+        (L, N) bool. A block whose top-left pixel is in the mask shares that pixel's result;
+        the pixels of other blocks (at an object's foot, a silhouette) are traced themselves,
+        so contact shadows stay whole.
+    """
+    h, w = mask.shape
+    flat = np.flatnonzero(mask)
+    if step == 1 or len(flat) == 0:
+        return visibility(scene, points, normals, lighting)
+    sampled = np.repeat(np.repeat(mask[::step, ::step], step, axis=0), step, axis=1)[:h, :w]
+    top_left = np.zeros((h, w), dtype=bool)
+    top_left[::step, ::step] = True
+    traced = ((mask & top_left) | (mask & ~sampled)).reshape(-1)[flat]  # per point of the mask
+    lit_traced = visibility(scene, points[traced], normals[traced], lighting)
+    grid = np.ones((len(lighting.lights), h, w), dtype=bool)
+    grid.reshape(len(lighting.lights), -1)[:, flat[traced]] = lit_traced
+    blocks = np.repeat(np.repeat(grid[:, ::step, ::step], step, axis=1), step, axis=2)[:, :h, :w]
+    grid = np.where(sampled[None], blocks, grid)
+    return grid.reshape(len(lighting.lights), -1)[:, flat]
+
+
 def _background_linear(background: Background | None, intrinsics: Intrinsics, lighting: Lighting, scene: _ObjectScene, covered: np.ndarray) -> np.ndarray:
     """(H * W, 3) linear background colour, darkened where the objects shadow it."""
     n = intrinsics.width * intrinsics.height
@@ -247,13 +296,16 @@ def _background_linear(background: Background | None, intrinsics: Intrinsics, li
     linear = linear_from_srgb(background.rgb).reshape(-1, 3).astype(np.float64)
     if not scene.objects:
         return linear
+    h, w = intrinsics.height, intrinsics.width
     depth = background.depth_m.reshape(-1)
-    candidates = shadow_receivers(scene.objects, lighting, background).reshape(-1)
-    receive = np.nonzero((depth > 0) & ~covered & candidates)[0]
+    receivers = (depth > 0) & ~covered & shadow_receivers(scene.objects, lighting, background).reshape(-1)
+    receive = np.flatnonzero(receivers)
     if len(receive):
-        points = backproject_image(background.depth_m, intrinsics).reshape(-1, 3)[receive]
+        rows, cols = np.divmod(receive, w)  # lift only the receivers
+        z = depth[receive].astype(np.float64)
+        points = np.stack([(cols - intrinsics.cx) * z / intrinsics.fx, (rows - intrinsics.cy) * z / intrinsics.fy, z], axis=1)
         normals = background.surface_normals().reshape(-1, 3)[receive].astype(np.float64)
-        lit = visibility(scene.scene, points, normals, lighting)
+        lit = block_visibility(scene.scene, points, normals, lighting, receivers.reshape(h, w))
         shadowed = ~lit.all(axis=0)
         if shadowed.any():
             ratio = shadow_ratio(points[shadowed], normals[shadowed], lighting, lit[:, shadowed])

@@ -15,8 +15,8 @@ import numpy as np
 from ..geometry import CAMERA_INTRINSICS, Intrinsics, rotation_from_axis_angle
 from .background import Background
 from .materials import Finish, linear_from_hsv
-from .render import pixel_rays
-from .shading import Light, Lighting, shade, srgb_from_linear, visibility
+from .render import block_visibility, pixel_rays
+from .shading import Light, Lighting, shade, srgb_from_linear
 
 WORLD_UP = np.array([0.0, 0.0, 1.0])
 
@@ -267,9 +267,9 @@ def render_boxes(boxes: list[SceneBox] | tuple[SceneBox, ...], camera_to_world: 
         texture_points = local[:, [order[0], longest, order[1]]] + b.texture_offset
         albedo[sel] = b.finish.albedo(texture_points)
         specular[sel], shininess[sel] = b.finish.specular, b.finish.shininess
-    lit = visibility(scene, points[index], normals[index], lighting)
-    linear[index] = shade(points[index], normals[index], albedo, specular, shininess, lighting, lit)
     h, w = intrinsics.height, intrinsics.width
+    lit = block_visibility(scene, points[index], normals[index], lighting, hit.reshape(h, w))
+    linear[index] = shade(points[index], normals[index], albedo, specular, shininess, lighting, lit)
     depth = np.where(hit, t_hit, 0.0).astype(np.float32).reshape(h, w)
     return srgb_from_linear(linear).reshape(h, w, 3), depth, normals.astype(np.float32).reshape(h, w, 3)
 

@@ -73,11 +73,12 @@ def noisy_depth(
     """
     clean = np.asarray(depth_m, dtype=np.float64)
     valid = clean > 0
-    noisy = clean + rng.standard_normal(clean.shape) * depth_sigma(clean, noise)
-    lose = rng.random(clean.shape) < noise.random_dropout
-    lose |= depth_edges(clean, noise.edge_jump_m) & (rng.random(clean.shape) < noise.edge_dropout)
+    # float32 draws: half the cost, and far finer than the 1 mm the result is rounded to
+    noisy = clean + rng.standard_normal(clean.shape, dtype=np.float32) * depth_sigma(clean, noise)
+    lose = rng.random(clean.shape, dtype=np.float32) < noise.random_dropout
+    lose |= depth_edges(clean, noise.edge_jump_m) & (rng.random(clean.shape, dtype=np.float32) < noise.edge_dropout)
     if dropout is not None:
-        lose |= rng.random(clean.shape) < np.asarray(dropout, dtype=np.float64)
+        lose |= rng.random(clean.shape, dtype=np.float32) < np.asarray(dropout, dtype=np.float32)
     noisy = np.round(noisy / noise.quantum_m) * noise.quantum_m
     return np.where(valid & ~lose & (noisy > 0), noisy, 0.0).astype(np.float32)
 
@@ -108,5 +109,5 @@ def noisy_color(rgb: np.ndarray, rng: np.random.Generator, *, noise: CameraNoise
     if sigma > 0.3:
         image = cv2.GaussianBlur(image, (0, 0), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_REFLECT)
     image = np.clip(image * rng.uniform(*noise.gain), 0.0, 1.0) ** rng.uniform(*noise.gamma)
-    image = image + rng.standard_normal(image.shape).astype(np.float32) * rng.uniform(*noise.noise_sigma)
+    image = image + rng.standard_normal(image.shape, dtype=np.float32) * np.float32(rng.uniform(*noise.noise_sigma))
     return np.clip(np.round(image * 255.0), 0, 255).astype(np.uint8)

@@ -14,7 +14,11 @@ PATTERNS = ("plain", "stripes", "checker", "noise", "wood", "grid", "speckle")
 
 def _lattice_hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, seed: int) -> np.ndarray:
     """A repeatable pseudo-random value in [0, 1) per integer lattice point (a 32-bit integer mix)."""
-    h = (ix.astype(np.int64) * 73856093) ^ (iy.astype(np.int64) * 19349663) ^ (iz.astype(np.int64) * 83492791)
+    return _mix((ix.astype(np.int64) * 73856093) ^ (iy.astype(np.int64) * 19349663) ^ (iz.astype(np.int64) * 83492791), seed)
+
+
+def _mix(h: np.ndarray, seed: int) -> np.ndarray:
+    """The second half of ``_lattice_hash``: the seeded 32-bit mix of the combined coordinates."""
     h = (h ^ ((int(seed) * 2654435761) & 0xFFFFFFFF)) & 0xFFFFFFFF
     h = ((h ^ (h >> 16)) * 0x45D9F3B) & 0xFFFFFFFF
     h = ((h ^ (h >> 16)) * 0x45D9F3B) & 0xFFFFFFFF
@@ -33,14 +37,19 @@ def value_noise(points: np.ndarray, frequency: float, *, seed: int = 0, octaves:
         f = p - cell
         f = f * f * (3.0 - 2.0 * f)
         ix, iy, iz = (cell[:, k].astype(np.int64) for k in range(3))
+        # the per-axis terms of the lattice hash, once per side of the cell (not per corner)
+        hx = [(ix + d) * 73856093 for d in (0, 1)]
+        hy = [(iy + d) * 19349663 for d in (0, 1)]
+        hz = [(iz + d) * 83492791 for d in (0, 1)]
         value = np.zeros(len(points))
         for dx in (0, 1):
             wx = f[:, 0] if dx else 1.0 - f[:, 0]
             for dy in (0, 1):
-                wy = f[:, 1] if dy else 1.0 - f[:, 1]
+                wxy = wx * (f[:, 1] if dy else 1.0 - f[:, 1])
+                hxy = hx[dx] ^ hy[dy]
                 for dz in (0, 1):
                     wz = f[:, 2] if dz else 1.0 - f[:, 2]
-                    value += wx * wy * wz * _lattice_hash(ix + dx, iy + dy, iz + dz, seed + octave)
+                    value += wxy * wz * _mix(hxy ^ hz[dz], seed + octave)
         weight = 0.5**octave
         total += weight * value
         weight_sum += weight

@@ -11,6 +11,8 @@
 a real RGB-D camera (and REAL275's ``_depth.png``) gives and what the project's reader uses as the
 frame's depth. ``model.obj`` is the canonical mesh in NOCS - 0.5 units (unit bounding-box
 diagonal, not z-flipped). The meta file is written last: a frame is complete when it exists.
+``generate`` writes a folder's data files in one ``deferred_sync`` batch and its meta files
+after it, so a complete frame's data is on disk even after a power cut.
 """
 
 from __future__ import annotations
@@ -70,12 +72,25 @@ def model_folder(out_dir: str | Path, split: str, shape: ShapeInstance) -> Path:
     return Path(out_dir) / "obj_models" / split / SYNSET_IDS[shape.class_id] / shape.model_id
 
 
+def obj_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
+    """A Wavefront OBJ of a triangle mesh (``v`` and 1-based ``f`` lines), 9 significant digits.
+
+    One C-level format over all numbers: ~20x faster than trimesh's exporter, which dominated
+    writing the models of a frame.
+    """
+    vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3) + 1
+    text = ("v %.9g %.9g %.9g\n" * len(vertices)) % tuple(vertices.ravel().tolist())
+    text += ("f %d %d %d\n" * len(faces)) % tuple(faces.ravel().tolist())
+    return text.encode("ascii")
+
+
 def write_model(out_dir: str | Path, split: str, shape: ShapeInstance) -> None:
     """Write a shape's ``model.obj`` and ``bbox.txt`` unless they are there already."""
     folder = model_folder(out_dir, split, shape)
     if (folder / "bbox.txt").is_file():
         return
-    atomic_write_bytes(folder / "model.obj", shape.mesh.export(file_type="obj").encode("utf-8"))
+    atomic_write_bytes(folder / "model.obj", obj_bytes(shape.mesh.vertices, shape.mesh.faces))
     write_bbox_extents(folder / "bbox.txt", shape.extents)
 
 
@@ -102,6 +117,12 @@ def frame_ground_truth(frame: SyntheticFrame, image_path: str) -> FrameGroundTru
 
 def write_frame(out_dir: str | Path, split: str, index: int, frame: SyntheticFrame) -> None:
     """Write all files of frame ``index``; the meta file last, so a killed run leaves it incomplete."""
+    write_frame_data(out_dir, split, index, frame)
+    write_frame_meta(out_dir, split, index, frame)
+
+
+def write_frame_data(out_dir: str | Path, split: str, index: int, frame: SyntheticFrame) -> None:
+    """Everything of frame ``index`` but its meta file (the models, images and GT pickle)."""
     files = frame_files(out_dir, split, index)
     for obj in frame.objects:
         write_model(out_dir, split, obj.shape)
@@ -113,7 +134,16 @@ def write_frame(out_dir: str | Path, split: str, index: int, frame: SyntheticFra
     write_coord(files.coord, frame.rendering.nocs, ids > 0)
     folder, prefix = frame_location(index)
     write_gt_pickle(gt_pickle_path(out_dir, split, index), frame_ground_truth(frame, f"camera/{split}/{folder}/{prefix}"))
-    write_meta(files.meta, [
+
+
+def frame_meta_lines(frame: SyntheticFrame) -> list[MetaLine]:
+    """The meta lines of a frame (``inst_id class_id synset_id model_id``, instance id order)."""
+    return [
         MetaLine(o.instance_id, o.shape.class_id, model_id=o.shape.model_id, synset_id=SYNSET_IDS[o.shape.class_id])
         for o in frame.objects
-    ])
+    ]
+
+
+def write_frame_meta(out_dir: str | Path, split: str, index: int, frame: SyntheticFrame) -> None:
+    """The meta file of frame ``index``: written after its data, it marks the frame complete."""
+    write_meta(frame_files(out_dir, split, index).meta, frame_meta_lines(frame))
