@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import DataError
 from .atomic import atomic_write_text
+from .text import read_text
 
 POSES_FILE = "poses.txt"
 _HEADER = "# camera-to-world 4x4 per frame, row-major; OpenCV camera axes (x right, y down, z forward), metres\n"
@@ -29,14 +30,7 @@ def read_camera_poses(path: str | os.PathLike) -> np.ndarray:
             other than [0, 0, 0, 1].
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise DataError(path, "file not found") from None
-    except UnicodeDecodeError:
-        raise DataError(path, "not a text file (invalid UTF-8)") from None
-    except OSError as exc:
-        raise DataError(path, f"cannot read file ({exc.strerror or exc})") from None
+    text = read_text(path)
     rows = []
     for number, line in enumerate(text.splitlines(), start=1):
         line = line.split("#", 1)[0].strip()

@@ -13,6 +13,7 @@ from pathlib import Path
 from ..categories import CLASS_NAMES
 from ..errors import DataError
 from .atomic import atomic_write_text
+from .text import read_text
 
 
 @dataclass(frozen=True)
@@ -82,14 +83,7 @@ def read_meta(path: str | os.PathLike) -> list[MetaLine]:
         DataError: missing file, wrong column count, non-integer or out-of-range ids, duplicates.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise DataError(path, "file not found") from None
-    except UnicodeDecodeError:
-        raise DataError(path, "not a text file (invalid UTF-8)") from None
-    except OSError as exc:
-        raise DataError(path, f"cannot read file ({exc.strerror or exc})") from None
+    text = read_text(path)
     return parse_meta_text(text, source=path)
 
 

@@ -17,17 +17,11 @@ import numpy as np
 from ..errors import DataError
 from .atomic import atomic_write_text
 from .meta import MetaLine
+from .text import read_text
 
 
 def _read_numbers(path: Path) -> list[list[float]]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise DataError(path, "file not found") from None
-    except UnicodeDecodeError:
-        raise DataError(path, "not a text file (invalid UTF-8)") from None
-    except OSError as exc:
-        raise DataError(path, f"cannot read file ({exc.strerror or exc})") from None
+    text = read_text(path)
     rows = []
     for number, line in enumerate(text.splitlines(), start=1):
         if not line.strip():

@@ -1,0 +1,21 @@
+"""Reading the small text files of the NOCS layouts (meta lines, extents, camera poses)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ..errors import DataError
+
+
+def read_text(path: str | os.PathLike) -> str:
+    """The UTF-8 text of ``path``; a missing, binary or unreadable file raises ``DataError``."""
+    path = Path(path)
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise DataError(path, "file not found") from None
+    except UnicodeDecodeError:
+        raise DataError(path, "not a text file (invalid UTF-8)") from None
+    except OSError as exc:
+        raise DataError(path, f"cannot read file ({exc.strerror or exc})") from None
