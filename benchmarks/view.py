@@ -9,6 +9,12 @@ first visit of a frame (decode PNGs, back-project, downsample, draw the panel ba
 score the detections). Also the first-frame time: from opening the 100-frame sequence to frame 0
 shown (source detection, results loading and matching, server start, first frame). No browser
 is connected, so the figure excludes the network and the browser's drawing.
+
+``model``: the same cached frame change with detections from the model source (``--model``;
+a random-weight ``cpu``-preset checkpoint at 640x480, 10 detections per frame with masks, NOCS
+maps, NOCS shapes and fit inliers), after the background inference has cached every frame of
+a 12-frame (quick: 6) sequence; ``model_inference_s`` is its seconds per frame (network + fits),
+for scale only (random weights).
 """
 
 from __future__ import annotations
@@ -27,6 +33,45 @@ GOAL = {"ms": 150.0}
 
 def _median_ms(times: list[float]) -> float:
     return 1000.0 * statistics.median(times)
+
+
+def _model_run(folder: Path, *, frames: int) -> dict:
+    """Cached frame changes with the model source, once it has computed every frame."""
+    import torch
+
+    from nocs_studio.model import build_model, save_checkpoint
+    from viewer.app import App
+    from viewer.box_scene import write_box_scene
+    from viewer.model_predictions import ModelPredictions
+    from viewer.sources import open_source
+
+    scene = write_box_scene(folder / "scene", frames=frames, intrinsics=REAL275_INTRINSICS)
+    torch.manual_seed(0)
+    checkpoint = folder / "random.pt"
+    save_checkpoint(checkpoint, build_model("cpu", min_size=480, max_size=640, box_score_thresh=0.0))
+    model = ModelPredictions(checkpoint, device="cpu", max_detections=10)
+    with contextlib.redirect_stdout(io.StringIO()):
+        app = App(open_source(scene.root, gts_dir=scene.gts_dir), model, port=0, cache_frames=frames, prefetch=0)
+    try:
+        inference = []
+        for index in range(frames):
+            app.show_frame(index)
+            model.wait_idle(600)
+            inference.append(model.state().last_frame_s)
+        app.controls.layers["fit inliers"].value = True  # every 3D layer on
+        cached = []
+        for _ in range(3):
+            for index in range(frames):
+                app.show_frame(index)
+                cached.append(app.last_update_s)
+        detections = len(app.current.predictions.objects)
+    finally:
+        with contextlib.redirect_stdout(io.StringIO()):
+            app.stop()
+    return {"model_cached_frame_change_ms": round(_median_ms(cached), 2),
+            "model_cached_max_ms": round(1000.0 * max(cached), 2),
+            "model_inference_s": round(statistics.median(inference), 3),
+            "model_frames": frames, "model_detections_per_frame": detections}
 
 
 def run(*, quick: bool) -> dict:
@@ -60,6 +105,7 @@ def run(*, quick: bool) -> dict:
         finally:
             with contextlib.redirect_stdout(io.StringIO()):
                 app.stop()
+        model = _model_run(Path(tmp), frames=6 if quick else 12)
     figure = _median_ms(cached)
     baseline = _median_ms(uncached)
     return {
@@ -73,4 +119,6 @@ def run(*, quick: bool) -> dict:
         "image": "640x480",
         "points_per_frame": points,
         "cached_max_ms": round(1000.0 * max(cached), 2),
+        **model,
+        "model_meets_goal": model["model_cached_frame_change_ms"] <= GOAL["ms"],
     }

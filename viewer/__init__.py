@@ -4,12 +4,13 @@ Only this package imports viser. Public names:
 
 - ``App``: the viewer of one frame source; ``run_viewer``: open a path and serve until Ctrl-C;
 - ``open_source`` / ``FrameSource``: NOCS layouts or a generic RGB-D folder, detected automatically;
-- ``ResultsPredictions`` / ``PredictionSource``: where detections come from (a model source plugs in
-  with the same interface).
+- ``ResultsPredictions`` / ``ModelPredictions`` / ``PredictionSource``: where detections come from
+  (results pickles; a checkpoint run in a background thread, cached per frame).
 """
 
 from __future__ import annotations
 
+from .model_predictions import ModelPredictions, find_checkpoints
 from .predictions import FramePredictions, PredictedObject, PredictionSource, ResultsPredictions
 from .sources import FrameSource, NocsDatasetSource, open_source
 
@@ -17,10 +18,12 @@ __all__ = [
     "App",
     "FramePredictions",
     "FrameSource",
+    "ModelPredictions",
     "NocsDatasetSource",
     "PredictedObject",
     "PredictionSource",
     "ResultsPredictions",
+    "find_checkpoints",
     "open_source",
     "run_viewer",
 ]

@@ -13,6 +13,8 @@ from .controls import Controls
 from .display import DisplayOptions, shown_detections
 from .frame_cache import FrameCache, PreparedFrame
 from .image_panel import ImagePanel
+from .map_panel import MapPanel
+from .model_predictions import ModelPredictions, find_checkpoints
 from .object_rows import ObjectRow, object_rows
 from .object_table import ObjectTable
 from .predictions import PredictionSource
@@ -28,7 +30,8 @@ class App:
 
     Args:
         source: the frames (``viewer.open_source``).
-        predictions: the detections (results pickles now, a model later), or None.
+        predictions: the detections (``ResultsPredictions``, ``ModelPredictions``: then a Model
+            panel with the checkpoint choice and the inference's progress), or None.
         host: interface to bind; 127.0.0.1 keeps the data on this machine.
         port: port (0 picks a free one; read ``port``).
         cache_frames: prepared frames kept in memory.
@@ -40,6 +43,8 @@ class App:
     Attributes:
         server: the viser server.
         cache: the prepared-frame cache.
+        map_panel: the mAP over the frames seen (``viewer.map_panel.MapPanel``).
+        model_panel: checkpoint choice and inference progress (``ModelPredictions`` only, else None).
         last_update_s: seconds the last frame change took from the change to the scene update
             being queued for sending.
     """
@@ -72,12 +77,10 @@ class App:
         self.frames_shown = 0
 
         gui = self.server.gui
-        title = f"**{source.kind}**: `{source.root.name}` ({len(source)} frames)"
-        if predictions is not None:
-            title += f", detections from {predictions.name}"
-        self.title = gui.add_markdown(title)
+        self.title = gui.add_markdown(self._title())
         self.controls = Controls(self.server, frame_count=len(source))
         self.table = ObjectTable(self.server)
+        self.map_panel = MapPanel(self.server, protocol=str(self.controls.protocol.value))
         self.images = ImagePanel(self.server)
         self.scene = ScenePanel(self.server, camera_to_world=source.camera_to_world)
 
@@ -87,6 +90,7 @@ class App:
 
         @self.controls.on_options
         def _() -> None:
+            self.map_panel.set_protocol(str(self.controls.protocol.value))
             self.refresh()
 
         @self.scene.on_pick
@@ -99,7 +103,53 @@ class App:
                 self._selected = selected
                 self._draw(update_table=False)
 
+        self.model_panel = None
+        if isinstance(predictions, ModelPredictions):
+            self._connect_model(predictions)
+
         self.show_frame(0)
+
+    def _connect_model(self, model: ModelPredictions) -> None:
+        """The Model panel, and redraws as the background inference delivers frames."""
+        from .model_panel import ModelPanel
+
+        self.model_panel = ModelPanel(self.server, checkpoints=find_checkpoints(model.checkpoint),
+                                      initial=model.checkpoint)
+        model.on_state(self.model_panel.show)
+
+        @model.on_ready
+        def _(index: int) -> None:
+            self._model_frame_ready(index)
+
+        @self.model_panel.on_checkpoint
+        def _(path) -> None:
+            with self._lock:
+                model.set_checkpoint(path)
+                self.title.content = self._title()
+                self.cache.clear()
+                self.map_panel.clear()
+                index = self.current.index if self.current is not None else 0
+                self.current = self.cache.get(index)
+                self._draw(update_table=True)
+
+    def _model_frame_ready(self, index: int) -> None:
+        """Frame ``index``'s detections arrived: redraw it if shown, count it in the mAP if seen."""
+        with self._lock:
+            shown = self.current is not None and self.current.index == index
+            seen = shown or self.map_panel.has_seen(index)
+            if not seen:
+                return
+            prepared = self.cache.get(index)
+            if shown:
+                self.current = prepared
+                self._draw(update_table=True)
+            self.map_panel.add(prepared)
+
+    def _title(self) -> str:
+        title = f"**{self.source.kind}**: `{self.source.root.name}` ({len(self.source)} frames)"
+        if self.predictions is not None:
+            title += f", detections from {self.predictions.name}"
+        return title
 
     @property
     def port(self) -> int:
@@ -121,8 +171,12 @@ class App:
             if int(self.controls.frame.value) != index:
                 self.controls.frame.value = index  # fires on_frame, which lands here again
                 return self.current
+            focus = getattr(self.predictions, "focus", None)
+            if focus is not None:  # a background source: compute the frame on screen first
+                focus(index)
             self.current = self.cache.get(index)
             self._draw(update_table=True)
+            self.map_panel.add(self.current)
             self.frames_shown += 1
             self.last_update_s = time.perf_counter() - start
         if self.prefetch:
@@ -169,16 +223,27 @@ class App:
             return f"{where}  \n**unreadable**: {prepared.error}"
         if self.predictions is None:
             return where
+        model_error = getattr(self.predictions, "error", None)
+        if model_error is not None:
+            return f"{where}  \n**{model_error}**"
         if prepared.predictions is None:
             return f"{where}  \nno detections for this frame"
+        if prepared.predictions.pending:
+            return f"{where}  \nrunning the model on this frame..."
         counts: dict[str, int] = {}
         for obj in prepared.predictions.objects:
             counts[CLASS_NAMES[obj.class_id]] = counts.get(CLASS_NAMES[obj.class_id], 0) + 1
         summary = ", ".join(f"{n} {name}" for name, n in counts.items()) or "none"
+        unposed = prepared.predictions.unposed
+        if unposed:
+            summary += f"; {len(unposed)} without a pose (e.g. {unposed[0]})"
         return f"{where}  \ndetections: {summary}"
 
     def stop(self) -> None:
         """Stop playback and the server (frees the port)."""
         self.controls.stop()
+        if isinstance(self.predictions, ModelPredictions):
+            self.predictions.close()  # before the server: its worker updates the GUI
+        self.map_panel.stop()
         self.cache.close()
         self.server.stop()

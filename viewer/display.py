@@ -8,9 +8,10 @@ from nocs_studio.categories import OBJECT_CLASS_IDS
 
 from .frame_cache import PreparedFrame
 
-LAYERS = ("points", "NOCS colours", "detections", "ground truth", "labels", "frustum", "trajectory")
-"""Layer toggles of the 3D scene."""
-LAYERS_OFF_AT_START = frozenset({"NOCS colours"})
+LAYERS = ("points", "NOCS colours", "detections", "ground truth", "labels", "NOCS shape", "fit inliers",
+          "frustum", "trajectory")
+"""Layer toggles of the 3D scene ("NOCS shape" and "fit inliers" need detections with NOCS maps)."""
+LAYERS_OFF_AT_START = frozenset({"NOCS colours", "fit inliers"})
 
 
 @dataclass(frozen=True)

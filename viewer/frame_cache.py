@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 from collections import OrderedDict
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -22,6 +22,7 @@ from nocs_studio.geometry import Intrinsics, backproject
 from nocs_studio.io.gt_pickles import FrameGroundTruth
 from nocs_studio.overlays import depth_to_rgb, nocs_to_rgb
 
+from .object_clouds import ObjectCloud, object_cloud
 from .object_rows import ObjectRow, frame_ground_truth, object_rows
 from .predictions import FramePredictions, PredictionSource
 from .sources import FrameSource
@@ -48,6 +49,9 @@ class PreparedFrame:
         mask_rgb: panel-size GT instance masks in class colours (None without labels).
         gt_nocs_rgb: panel-size GT NOCS map (None without coord labels).
         pred_nocs_rgb: panel-size predicted NOCS map (None when the detections carry none).
+        cloud_pixels: (rows, cols) of ``points`` in the image.
+        object_clouds: per detection, its observed points (fit inliers / outliers) and predicted
+            NOCS shape (None for a detection without mask and NOCS map).
     """
 
     index: int
@@ -66,6 +70,8 @@ class PreparedFrame:
     mask_rgb: np.ndarray | None = None
     gt_nocs_rgb: np.ndarray | None = None
     pred_nocs_rgb: np.ndarray | None = None
+    cloud_pixels: tuple[np.ndarray, np.ndarray] | None = None
+    object_clouds: tuple[ObjectCloud | None, ...] = ()
 
 
 def downsample_cloud(frame: Frame, *, point_budget: int) -> tuple[np.ndarray, np.ndarray, tuple]:
@@ -149,17 +155,28 @@ def prepare_frame(
     factor = min(1.0, panel_width / frame.intrinsics.width)
     panel_k = frame.intrinsics.scaled(factor) if factor < 1.0 else frame.intrinsics
     size = (panel_k.width, panel_k.height)
-    gt = frame_ground_truth(frame, found)
     mask_rgb, gt_nocs_rgb = _label_images(frame, size)
-    return PreparedFrame(
-        index, frame_id, frame=frame, points=points, colors=colors,
-        nocs_colors=nocs_point_colors(frame, found, colors, pixels), predictions=found, gt=gt,
-        rows=tuple(object_rows(found.objects, gt)) if found is not None else (),
-        panel_intrinsics=panel_k,
+    prepared = PreparedFrame(
+        index, frame_id, frame=frame, points=points, colors=colors, panel_intrinsics=panel_k,
         rgb=_resize(frame.rgb, size, nearest=False),
         depth_rgb=_resize(depth_to_rgb(frame.depth_m), size, nearest=True),
-        mask_rgb=mask_rgb, gt_nocs_rgb=gt_nocs_rgb,
+        mask_rgb=mask_rgb, gt_nocs_rgb=gt_nocs_rgb, cloud_pixels=pixels,
+    )
+    return with_predictions(prepared, found)
+
+
+def with_predictions(prepared: PreparedFrame, found: FramePredictions | None) -> PreparedFrame:
+    """``prepared`` (a readable frame) with ``found`` as its detections and what depends on them."""
+    frame = prepared.frame
+    gt = frame_ground_truth(frame, found)
+    size = (prepared.panel_intrinsics.width, prepared.panel_intrinsics.height)
+    return replace(
+        prepared,
+        predictions=found, gt=gt,
+        nocs_colors=nocs_point_colors(frame, found, prepared.colors, prepared.cloud_pixels),
+        rows=tuple(object_rows(found.objects, gt)) if found is not None else (),
         pred_nocs_rgb=_pred_nocs_image(frame, found, size),
+        object_clouds=tuple(object_cloud(frame, o) for o in found.objects) if found is not None else (),
     )
 
 
@@ -219,15 +236,33 @@ class FrameCache:
         return prepared
 
     def get(self, index: int) -> PreparedFrame:
-        """Frame ``index`` prepared (from the cache when there)."""
+        """Frame ``index`` prepared (from the cache when there).
+
+        A cached frame whose detections were ``pending`` asks the prediction source again, and
+        takes them on without decoding the frame again once they are there.
+        """
+        with self._lock:
+            cached = self._frames.get(index)
+            if cached is not None:
+                self._frames.move_to_end(index)
+            pending = self._pending.get(index)
+        if cached is None:
+            return pending.result() if pending is not None else self._prepare(index)
+        if cached.predictions is None or not cached.predictions.pending:
+            return cached
+        found = self.predictions.predict(index, cached.frame)
+        if found is not None and found.pending:
+            return cached
+        updated = with_predictions(cached, found)
         with self._lock:
             if index in self._frames:
-                self._frames.move_to_end(index)
-                return self._frames[index]
-            pending = self._pending.get(index)
-        if pending is not None:
-            return pending.result()
-        return self._prepare(index)
+                self._frames[index] = updated
+        return updated
+
+    def clear(self) -> None:
+        """Forget every prepared frame (the prediction source changed)."""
+        with self._lock:
+            self._frames.clear()
 
     def prefetch(self, indices: list[int]) -> None:
         """Prepare ``indices`` in the background, in order, skipping cached and pending ones."""

@@ -38,6 +38,7 @@ class ObjectRow:
         translation_error_cm: translation error, cm.
         iou_3d: 3D IoU (symmetry-aware) in [0, 1].
         size_error_pct: 100 * ||size_pred - size_gt|| / ||size_gt|| of the metric box sizes.
+        inlier_ratio: fraction of the mask's depth points the pose fit kept (NaN: not known).
     """
 
     index: int
@@ -48,6 +49,7 @@ class ObjectRow:
     translation_error_cm: float = math.nan
     iou_3d: float = math.nan
     size_error_pct: float = math.nan
+    inlier_ratio: float = math.nan
 
 
 def frame_ground_truth(frame: Frame, predictions: FramePredictions | None) -> FrameGroundTruth | None:
@@ -89,7 +91,7 @@ def object_rows(
         gt: its ground truth, or None (then every row is unmatched).
         iou_method: one of ``nocs_studio.evaluate.IOU_METHODS``.
     """
-    rows = {i: ObjectRow(i, o.class_id, o.score) for i, o in enumerate(objects)}
+    rows = {i: ObjectRow(i, o.class_id, o.score, inlier_ratio=o.inlier_ratio) for i, o in enumerate(objects)}
     if gt is not None and len(gt) and objects:
         symmetric_gt = symmetric_pair(gt.class_ids, gt.handle_visibility)
         for class_id in sorted({o.class_id for o in objects}):
@@ -118,5 +120,6 @@ def object_rows(
                     translation_error_cm=float(translation_error_cm(pred.rt, gt.rts[g])),
                     iou_3d=float(iou[row, g_local]),
                     size_error_pct=float(100 * np.linalg.norm(size_pred - size_gt) / np.linalg.norm(size_gt)),
+                    inlier_ratio=pred.inlier_ratio,
                 )
     return [rows[i] for i in range(len(objects))]

@@ -13,7 +13,7 @@ from nocs_studio.categories import CLASS_NAMES
 from .object_rows import ObjectRow
 
 NO_SELECTION = "(none)"
-COLUMNS = ("#", "class", "score", "rot err (deg)", "trans err (cm)", "3D IoU", "size err (%)")
+COLUMNS = ("#", "class", "score", "rot err (deg)", "trans err (cm)", "3D IoU", "size err (%)", "inliers (%)")
 
 
 def _number(value: float, digits: int) -> str:
@@ -21,9 +21,10 @@ def _number(value: float, digits: int) -> str:
 
 
 def row_cells(row: ObjectRow) -> tuple[str, ...]:
-    """The table cells of a row (``-`` where the detection has no matched GT)."""
+    """The table cells of a row (``-`` where the detection has no matched GT or no known fit)."""
     return (str(row.index), CLASS_NAMES[row.class_id], f"{row.score:.2f}", _number(row.rotation_error_deg, 1),
-            _number(row.translation_error_cm, 1), _number(row.iou_3d, 2), _number(row.size_error_pct, 1))
+            _number(row.translation_error_cm, 1), _number(row.iou_3d, 2), _number(row.size_error_pct, 1),
+            _number(100 * row.inlier_ratio, 0))
 
 
 def option_label(row: ObjectRow) -> str:

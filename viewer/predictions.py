@@ -1,8 +1,9 @@
 """Prediction sources: what the viewer shows as detections for a frame.
 
 A prediction source has ``name`` and ``predict(index, frame) -> FramePredictions | None`` (None:
-nothing for this frame). ``ResultsPredictions`` reads results pickles; a model source (``--model``)
-implements the same two members and plugs into ``App`` unchanged.
+nothing for this frame; ``pending``: not computed yet, ask again). ``ResultsPredictions`` reads
+results pickles; ``viewer.model_predictions.ModelPredictions`` (``--model``) runs a checkpoint in
+the background.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ class PredictedObject:
         extents: (3,) NOCS box extents.
         mask: (H, W) bool instance mask, when the source has one.
         nocs: (H, W, 3) predicted NOCS map (valid inside ``mask``), when the source has one.
+        inlier_ratio: fraction of the mask's depth points the pose fit kept (NaN: no fit known).
+        inlier_pixels: (K, 2) int (row, col) of the fit's inliers, when known.
     """
 
     class_id: int
@@ -38,14 +41,26 @@ class PredictedObject:
     extents: np.ndarray
     mask: np.ndarray | None = None
     nocs: np.ndarray | None = None
+    inlier_ratio: float = float("nan")
+    inlier_pixels: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
 class FramePredictions:
-    """A frame's detections and, when the source carries it (results pickles do), its ground truth."""
+    """A frame's detections and, when the source carries it (results pickles do), its ground truth.
+
+    Attributes:
+        objects: the detections with a pose.
+        gt: the ground truth the source carries, or None.
+        pending: the source is still computing this frame's detections (``objects`` is empty):
+            ask again later (a model source computes in the background).
+        unposed: reasons of the detections whose pose fit failed (not in ``objects``).
+    """
 
     objects: tuple[PredictedObject, ...]
     gt: FrameGroundTruth | None = None
+    pending: bool = False
+    unposed: tuple[str, ...] = ()
 
 
 class PredictionSource(Protocol):

@@ -3,7 +3,9 @@
 Handles are made once and updated in place on frame changes (viser sends only the changed
 props); box handles live in a pool that grows to the largest count seen and hides the unused.
 Node names (stable, for tests): ``/scene/camera/points``, ``/scene/camera/det_<k>`` (box of
-the k-th shown detection) with ``/scene/camera/det_<i>_label``, ``/scene/camera/gt_<j>``,
+the k-th shown detection) with ``/scene/camera/det_<k>_label``, its predicted NOCS shape
+``/scene/camera/det_<k>_shape`` and its fit inliers / outliers ``/scene/camera/det_<k>_fit``,
+``/scene/camera/gt_<j>``,
 ``/scene/camera/frustum``, ``/scene/trajectory``, ``/scene/world``.
 """
 
@@ -70,6 +72,8 @@ class ScenePanel:
         self._labels: list = []
         self._gt_boxes: list = []
         self._picks: list = []
+        self._shapes: list = []
+        self._fits: list = []
         self._shown: list[int] = []
         self._pick_callbacks: list = []
         self._world = self._trajectory = None
@@ -87,6 +91,10 @@ class ScenePanel:
     def node_names(self) -> list[str]:
         """Names of the visible box nodes (detections first), for tests and debugging."""
         return [h.name for h in self._boxes + self._gt_boxes if h.visible]
+
+    def cloud_names(self) -> list[str]:
+        """Names of the visible per-detection clouds (NOCS shapes, then fit inliers)."""
+        return [h.name for h in self._shapes + self._fits if h.visible]
 
     def on_pick(self, callback):
         """Decorator: ``callback(index)`` when the user clicks detection ``index``'s box in 3D."""
@@ -129,6 +137,29 @@ class ScenePanel:
     def _make_gt_box(self, slot: int):
         return self._scene.add_line_segments(f"/scene/camera/gt_{slot}", np.zeros((12, 2, 3)),
                                              tuple(line_color(GT_COLOR)), thickness=1.5, thickness_units="screen")
+
+    def _make_cloud(self, kind: str):
+        def make(slot: int):
+            return self._scene.add_point_cloud(
+                f"/scene/camera/det_{slot}_{kind}", np.zeros((1, 3), np.float32), np.zeros((1, 3), np.uint8),
+                point_size=0.003 if kind == "shape" else 0.004, point_shape="circle", point_shading="flat")
+        return make
+
+    def _set_object_clouds(self, prepared: PreparedFrame, dets: list[int], layers) -> None:
+        """The NOCS shape and fit-inlier clouds of the shown detections (hidden where a layer is off)."""
+        for pool, kind, layer in ((self._shapes, "shape", "NOCS shape"), (self._fits, "fit", "fit inliers")):
+            clouds = [prepared.object_clouds[i] if i < len(prepared.object_clouds) else None for i in dets]
+            wanted = len(dets) if layer in layers and any(c is not None for c in clouds) else 0
+            self._pool(pool, wanted, self._make_cloud(kind))
+            for k in range(wanted):
+                cloud = clouds[k]
+                points = None if cloud is None else (cloud.shape if kind == "shape" else cloud.observed)
+                if points is None or not len(points):
+                    pool[k].visible = False
+                    continue
+                colors = cloud.shape_colors if kind == "shape" else cloud.fit_colors
+                # Replace both together: viser checks that colours match the points' count.
+                pool[k].points, pool[k].colors = points, colors
 
     def _pool(self, pool: list, count: int, make) -> None:
         while len(pool) < count:
@@ -209,6 +240,8 @@ class ScenePanel:
                 top = posed_box_corners(obj.rt, obj.extents)[0]
                 self._labels[k].position = top
                 self._labels[k].text = f"{CLASS_NAMES[obj.class_id]} {obj.score:.2f}"
+
+        self._set_object_clouds(prepared, dets, layers)
 
         gts = shown_ground_truth(prepared, options) if "ground truth" in layers else []
         self._pool(self._gt_boxes, len(gts), self._make_gt_box)

@@ -6,7 +6,7 @@ import sys
 import threading
 from pathlib import Path
 
-from nocs_studio.errors import NocsError
+from nocs_studio.errors import DataError, NocsError
 
 from .predictions import ResultsPredictions
 from .sources import open_source
@@ -16,6 +16,8 @@ def run_viewer(
     path: str | Path,
     *,
     results_dir: str | Path | None = None,
+    model: str | Path | None = None,
+    device: str = "auto",
     gts_dir: str | Path | None = None,
     host: str = "127.0.0.1",
     port: int = 8080,
@@ -23,11 +25,37 @@ def run_viewer(
 ) -> None:
     """Serve the viewer for ``path`` until Ctrl-C (or ``stop_event`` is set).
 
-    Bad input (nothing to open, unreadable results) raises ``DataError`` before the server
-    starts; per-frame problems show in the UI and the server keeps running.
+    Bad input (nothing to open, unreadable results, a missing checkpoint file) raises
+    ``DataError`` before the server starts; per-frame problems and a checkpoint that does not
+    load show in the UI (and the terminal) and the server keeps running.
+
+    Args:
+        path: what to open (``viewer.open_source``).
+        results_dir: folder of results pickles to show as detections.
+        model: a checkpoint to run on the frames instead (in the background, cached per frame).
+        device: torch device of the model (``"auto"``: CUDA when available).
+        gts_dir: GT pickles folder of a NOCS dataset.
+        host: interface to bind.
+        port: port (0: a free one).
+        stop_event: serve until it is set (tests); Ctrl-C otherwise.
     """
+    if results_dir is not None and model is not None:
+        raise DataError(model, "give --model or --results, not both")
+    if model is not None and not Path(model).is_file():
+        raise DataError(model, "checkpoint not found" if not Path(model).exists() else "is not a file")
     source = open_source(path, gts_dir=gts_dir)
     predictions = ResultsPredictions(results_dir, source.frame_ids) if results_dir is not None else None
+    if model is not None:
+        from .model_predictions import ModelPredictions
+
+        predictions = ModelPredictions(model, device=device)
+        reported: set[str] = set()
+
+        @predictions.on_state
+        def _(state) -> None:
+            if state.error is not None and state.error not in reported:
+                reported.add(state.error)
+                print(f"error: {state.error} (the viewer keeps serving the frames)", file=sys.stderr, flush=True)
     try:
         from .app import App  # viser loads only once the input is known to be good
     except ModuleNotFoundError as exc:
@@ -37,7 +65,7 @@ def run_viewer(
 
     app = App(source, predictions, host=host, port=port)
     print(f"{source.kind} {source.root}: {len(source)} frames", file=sys.stderr)
-    if predictions is not None and predictions.unmatched:
+    if getattr(predictions, "unmatched", 0):
         print(f"note: {predictions.unmatched} results match no frame of {source.root}", file=sys.stderr)
     print(f"viewer at {app.url}  (Ctrl-C to stop)", flush=True)
     stop_event = stop_event or threading.Event()

@@ -46,10 +46,11 @@ class NocsDatasetSource:
     """The public CAMERA / REAL275 layouts (``nocs_studio.io.dataset``), GT poses from ``gts_dir``.
 
     Without ``gts_dir``, the dataset's own ``gts`` folder is used when there is one (``find_gts_dir``).
+    A single frame folder with a ``poses.txt`` (a sequence: ``nocs-studio generate --sequence``)
+    gives ``camera_to_world``, so the viewer shows the world frame and the trajectory.
     """
 
     kind = "NOCS dataset"
-    camera_to_world = None
 
     def __init__(self, root: str | Path, *, gts_dir: str | Path | None = None):
         from nocs_studio.io.dataset import open_nocs_dataset
@@ -57,6 +58,8 @@ class NocsDatasetSource:
         self.root = Path(root)
         self.dataset = open_nocs_dataset(root, gts_dir=gts_dir if gts_dir is not None else find_gts_dir(self.root))
         self.frame_ids = list(self.dataset.frame_ids)
+        folders = self.dataset.folders()
+        self.camera_to_world = self.dataset.sequence(folders[0]).camera_to_world if len(folders) == 1 else None
 
     def __len__(self) -> int:
         return len(self.dataset)

@@ -113,3 +113,12 @@ def test_clicking_a_box_in_3d_selects_it(page, viewer_app, wait_for_node):
     page.mouse.click(u, v)
     assert _wait(lambda: viewer_app.options.selected == 0), (u, v)
     page.get_by_text("vs GT 0").wait_for(timeout=10_000)
+
+
+def test_map_summary_shows_a_plotly_figure(page, viewer_app):
+    assert viewer_app.map_panel.wait()
+    assert viewer_app.map_panel.report is not None
+    page.get_by_text("mAP (frames seen)").first.click()  # the folder starts collapsed
+    page.locator(".js-plotly-plot").first.wait_for(timeout=20_000)
+    page.get_by_text("10deg5cm").first.wait_for(timeout=10_000)
+    assert page.locator(".js-plotly-plot .scatterlayer .trace").count() >= 4

@@ -1,0 +1,72 @@
+"""Screenshot of the viewer on a generated REAL275-layout sequence (GT boxes, world frame, trajectory).
+
+Not a test (pytest does not collect it): how docs/viewer_real275_sequence_gt.png was made::
+
+    nocs-studio generate --sequence ...   # or nocs_studio.synth.sequence.generate_sequence(OUT, frames=24,
+                                          #    scale=1.0, num_objects=5)
+    python tests/e2e/screenshot_sequence.py OUT/real/test/scene_1 docs/viewer_real275_sequence_gt.png 12 1.05 0.7
+
+Arguments: scene folder, output PNG, frame, the view's distance back from the objects and its
+height above them (metres, along the world's z up).
+"""
+import pathlib
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+from playwright.sync_api import sync_playwright
+
+from viewer.app import App
+from viewer.sources import open_source
+
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--enable-unsafe-swiftshader", "--remote-debugging-port=0"]
+folder, out, frame = sys.argv[1], sys.argv[2], int(sys.argv[3])
+app = App(open_source(folder), port=0, point_budget=120_000, prefetch=0)
+app.show_frame(frame)
+profile = tempfile.mkdtemp()
+proc = subprocess.Popen(["chromium", *FLAGS, f"--user-data-dir={profile}", "about:blank"],
+                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+port_file = pathlib.Path(profile, "DevToolsActivePort")
+while not (port_file.exists() and port_file.read_text().strip()):
+    time.sleep(0.05)
+pw = sync_playwright().start()
+browser = pw.chromium.connect_over_cdp(f"http://127.0.0.1:{port_file.read_text().split()[0]}")
+page = browser.contexts[0].pages[0]
+page.set_viewport_size({"width": 1400, "height": 860})
+page.goto(app.url)
+page.get_by_role("button", name="Play").wait_for(timeout=30_000)
+page.wait_for_function("() => !!window.__viserMutable?.nodeRefFromName['/scene/camera/gt_0']", polling=50, timeout=30000)
+page.screenshot()
+import viser.transforms as vtf
+from viewer.scene_panel import _CAMERA_TO_Z_UP
+to_scene = vtf.SO3(_CAMERA_TO_Z_UP)
+poses = app.source.camera_to_world
+gt = app.current.gt
+objects_world = (poses[frame][:3, :3] @ gt.rts[:, :3, 3].T).T + poses[frame][:3, 3]
+centre = to_scene.apply(objects_world.mean(axis=0))
+cams = to_scene.apply(poses[:, :3, 3])
+away = cams.mean(axis=0) - centre
+away[1] = 0
+away /= np.linalg.norm(away)
+up = to_scene.apply(np.array([0.0, 0.0, 1.0]))
+position = centre + float(sys.argv[4]) * away + float(sys.argv[5]) * up
+for client in app.server.get_clients().values():
+    client.camera.up_direction = tuple(up)
+    client.camera.position = tuple(position)
+    client.camera.look_at = tuple(centre)
+time.sleep(3)
+# close the software-rendering toast if any
+try:
+    page.locator("button.mantine-Notification-closeButton, .mantine-Notification-root button").first.click(timeout=2000)
+except Exception:
+    pass
+time.sleep(1)
+page.evaluate("() => document.querySelectorAll('.mantine-Notification-root, .mantine-Notifications-root').forEach(e => e.remove())")
+time.sleep(0.5)
+page.screenshot(path=out)
+browser.close(); pw.stop(); proc.terminate(); app.stop()
+print("wrote", out)
