@@ -1,4 +1,4 @@
-"""Annotation engine (no UI): label store, reconstruction, object initialisation.
+"""Annotation engine (no UI): label store, reconstruction, object initialisation, refinement, label rendering, export.
 
 Public names are re-exported here; the implementation lives in small modules:
 
@@ -12,6 +12,13 @@ Public names are re-exported here; the implementation lives in small modules:
 - ``reconstruct``: ``reconstruct(sequence)`` tying those together;
 - ``trajectory_file``: the project's saved trajectory (the labels' world frame);
 - ``init_objects``: a click to an upright box (segmentation above the plane, footprint fit);
+- ``object_model``: an object's scan (units checked) or its class template, as a ``ShapeInstance``;
+- ``refine``: ICP of the model against the fused scene, and the template's size;
+- ``render_labels``: per-frame instance masks, NOCS maps, handle visibility (one raycast scene);
+- ``propagate``: the labels' world poses into every frame (per-frame overrides included);
+- ``export``: the REAL275 layout (and BOP), written whole or not at all;
+- ``session``: a sequence, its project and reconstruction, and the engine's actions (the CLI's and UI's);
+- ``sequence_eval``: the engine's accuracy on a generated sequence, end to end;
 - ``sim_scan``: a synthetic tabletop scan with known poses and boxes, for tests and benchmarks;
 - ``sim_eval``: the engine's accuracy on such a scan (ATE, clicked boxes).
 
@@ -20,14 +27,34 @@ open3d and OpenCV are imported only inside the functions that use them.
 
 from __future__ import annotations
 
+from .export import ExportSummary, export_real275
 from .init_objects import BoxInit, InitError, click_to_world, init_box_from_click
 from .labels import FRAME_STATUSES, OBJECT_STATUSES, SCHEMA_VERSION, LabelEditError, Labels, ObjectLabel
+from .object_model import ObjectModel, category_template, load_scan
+from .propagate import label_objects, propagate
 from .reconstruct import Reconstruction, reconstruct
+from .refine import RefineSettings, Refinement, refine_object
+from .render_labels import LabelObject, LabelRenderer, RenderedLabels
+from .session import AnnotationSession
 from .store import LabelStore
 from .support_plane import SupportPlane, find_support_plane
 from .tracking import TrackingQuality, TrackingSettings, absolute_trajectory_error
 
 __all__ = [
+    "AnnotationSession",
+    "ExportSummary",
+    "LabelObject",
+    "LabelRenderer",
+    "ObjectModel",
+    "RefineSettings",
+    "Refinement",
+    "RenderedLabels",
+    "category_template",
+    "export_real275",
+    "label_objects",
+    "load_scan",
+    "propagate",
+    "refine_object",
     "FRAME_STATUSES",
     "OBJECT_STATUSES",
     "SCHEMA_VERSION",

@@ -103,10 +103,32 @@ def segment_object(
         raise InitError("no points above the support plane near the click")
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[near]))
     labels = np.asarray(cloud.cluster_dbscan(cluster_distance_m, 5))
-    nearest = int(np.argmin(np.linalg.norm(points[near] - click, axis=1)))
-    if labels[nearest] < 0:
-        raise InitError("the click is not on an object (the nearest point above the table is isolated)")
-    return near[labels == labels[nearest]]
+    # the cluster most of the clustered points around the click belong to: the nearest point alone
+    # may be an isolated one (a bowl's inside bottom lies just above the table's height cut)
+    distance = np.linalg.norm(points[near] - click, axis=1)
+    around = (distance < distance.min() + 2 * cluster_distance_m) & (labels >= 0)
+    if around.any():
+        return near[labels == int(np.bincount(labels[around]).argmax())]
+    chosen = _cluster_over(points[near], labels, click, plane)
+    if chosen is None:
+        raise InitError("the click is not on an object (the points above the table near it are isolated)")
+    return near[labels == chosen]
+
+
+def _cluster_over(points: np.ndarray, labels: np.ndarray, click: np.ndarray, plane: SupportPlane) -> int | None:
+    """The smallest cluster whose footprint on the plane contains the click (a click into a bowl), or None."""
+    import cv2
+
+    frame = plane.frame(click)
+    local = transform_points(np.linalg.inv(frame), points)[:, [0, 2]].astype(np.float32)
+    best, best_area = None, np.inf
+    for label in np.unique(labels[labels >= 0]):
+        hull = cv2.convexHull(local[labels == label])
+        if len(hull) >= 3 and cv2.pointPolygonTest(hull, (0.0, 0.0), False) >= 0:
+            area = cv2.contourArea(hull)
+            if area < best_area:
+                best, best_area = int(label), area
+    return best
 
 
 def fit_upright_box(
@@ -159,11 +181,15 @@ def fit_upright_box(
     local_normals = None if normals is None else np.asarray(normals, dtype=np.float64) @ frame[:3, :3]
 
     def face(position: np.ndarray, normal_along: np.ndarray | None, sign: float) -> float:
+        extreme = float(np.percentile(position, top_percentile if sign > 0 else 100.0 - top_percentile))
         if normal_along is not None:
-            on_face = sign * normal_along > 0.8
+            # only points near the extreme: a concave object (a bowl's inside, a mug's inner wall)
+            # has surfaces facing the same way deep inside it
+            span = float(np.ptp(position))
+            on_face = (sign * normal_along > 0.8) & (np.abs(position - extreme) < max(0.01, 0.15 * span))
             if on_face.sum() >= min_face_points:
                 return float(np.median(position[on_face]))
-        return float(np.percentile(position, top_percentile if sign > 0 else 100.0 - top_percentile))
+        return extreme
 
     extents = []
     for axis in (axis_x, axis_z):

@@ -16,7 +16,7 @@ from collections.abc import Callable
 
 from nocs_studio.errors import NocsError
 
-BENCHMARKS = ("fit", "eval", "view", "generate", "infer")
+BENCHMARKS = ("fit", "eval", "view", "generate", "infer", "annotate")
 
 
 def machine_info() -> dict:

@@ -74,3 +74,30 @@ def test_a_click_on_the_bare_table_is_refused(scene):
         init_box_from_click(result.measured_points, np.array([far[0][0], 0.0, far[0][1]]), result.plane, radius_m=0.2)
     with pytest.raises(InitError, match="no depth at pixel"):
         click_to_world(5, 5, np.zeros((240, 320)), CAMERA_INTRINSICS.scaled(0.5), np.eye(4))
+
+
+def _bowl_points(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A bowl on the plane y = 0: an outer wall (radius 0.1, 0-6 cm), an inner wall facing in, a thin floor."""
+    angle = rng.uniform(0, 2 * np.pi, 3000)
+    height = rng.uniform(0.0, 0.06, 3000)
+    radius = np.where(np.arange(3000) < 1500, 0.1, 0.092)
+    walls = np.stack([radius * np.cos(angle), height, radius * np.sin(angle)], axis=1)
+    outward = np.stack([np.cos(angle), np.zeros(3000), np.sin(angle)], axis=1)
+    normals = np.where((np.arange(3000) < 1500)[:, None], outward, -outward)  # the inner wall faces the axis
+    floor = np.column_stack([rng.uniform(-0.02, 0.02, 6), np.full(6, 0.013), rng.uniform(-0.02, 0.02, 6)])
+    return np.vstack([walls, floor]), np.vstack([normals, np.tile([0.0, 1.0, 0.0], (6, 1))])
+
+
+def test_a_click_into_a_bowl_picks_the_bowl_and_its_box_ignores_the_inner_wall():
+    from annotate.init_objects import segment_object
+    from annotate.support_plane import SupportPlane
+
+    points, normals = _bowl_points(np.random.default_rng(0))
+    plane = SupportPlane(np.array([0.0, 1.0, 0.0]), 0.0, 1000, 0.001)
+    click = np.array([0.0, 0.013, 0.0])  # the inside floor: a few isolated points
+    index = segment_object(points, click, plane)
+    assert len(index) >= 2300  # the walls above the table cut (12 mm)
+    init = init_box_from_click(points, click, plane, normals=normals, class_id=2)
+    # faces at the median of their points: on a round wall that is a little inside the rim
+    np.testing.assert_allclose(init.size_m, [0.2, 0.06, 0.2], atol=0.012)
+    np.testing.assert_allclose(init.world_pose[:3, 3], [0.0, 0.03, 0.0], atol=0.003)

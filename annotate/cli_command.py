@@ -1,0 +1,70 @@
+"""``nocs-studio annotate``: the engine side of the annotation command (the viewer's UI mode comes later)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from nocs_studio.categories import CLASS_IDS
+from nocs_studio.errors import NocsError
+
+
+def _class_id(text: str) -> int:
+    if text.isdigit() and 1 <= int(text) < len(CLASS_IDS):
+        return int(text)
+    if text in CLASS_IDS and CLASS_IDS[text] > 0:
+        return CLASS_IDS[text]
+    raise NocsError(f"--click CLASS must be a class name ({', '.join(list(CLASS_IDS)[1:])}) or id 1..6, got {text!r}")
+
+
+def _progress_bar(description: str):
+    from tqdm import tqdm
+
+    bar = None
+
+    def update(done: int, total: int) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(total=total, unit="frame", desc=description, file=sys.stderr, leave=False)
+        bar.n = done
+        bar.refresh()
+        if done == total:
+            bar.close()
+
+    return update
+
+
+def run_annotate_command(args: argparse.Namespace) -> int:
+    """Open the sequence and project, apply ``--click``, print the state as JSON, ``--export``."""
+    from .init_objects import InitError
+    from .session import AnnotationSession
+
+    if args.mesh and not args.click:
+        raise NocsError("--mesh only applies with --click")
+    click = None
+    if args.click:
+        frame, u, v, name = args.click
+        try:
+            click = (int(frame), float(u), float(v), _class_id(name))
+        except ValueError as error:
+            raise NocsError(f"--click FRAME U V CLASS: FRAME is an integer and U V are numbers ({error})") from None
+    with AnnotationSession.open(args.sequence, project_dir=args.project, track=args.track,
+                                progress=_progress_bar("reconstruct")) as session:
+        if click is not None:
+            frame, u, v, class_id = click
+            if not 0 <= frame < len(session.sequence):
+                raise NocsError(f"--click FRAME must be in 0..{len(session.sequence) - 1}, got {frame}")
+            try:
+                object_id, result = session.add_object_from_click(frame, u, v, class_id=class_id, mesh_path=args.mesh,
+                                                                  instance_name=args.name)
+            except InitError as error:
+                raise NocsError(f"--click: {error}") from None
+            for warning in result.warnings if result is not None else ():
+                print(f"warning: {warning}", file=sys.stderr)
+            print(f"added {object_id}: fitness {result.fitness:.2f}, rms {1000 * result.rmse_m:.1f} mm", file=sys.stderr)
+        print(json.dumps(session.summary(), indent=1))
+        if args.export:
+            summary = session.export(args.export, split=args.split, bop=args.bop, progress=_progress_bar("export"))
+            print(f"exported {summary.frames} frames, {summary.objects} objects to {summary.root}", file=sys.stderr)
+    return 0

@@ -1,0 +1,251 @@
+"""Refinement of an initialised object: ICP of its model against the fused scene, and its size.
+
+The object's scene points (``Reconstruction.measured_points`` inside its grown box, above the
+table) are registered to the model (point-to-plane ICP, open3d, the model's exact normals as the
+target's): the scene sees only part of the object, so the partial cloud goes to the whole model,
+not the other way round. The click box gives the yaw only modulo the footprint's symmetry, so for a
+class with a front (mug, camera, laptop) ICP starts from the four yaws about the box's vertical
+axis and the best fit (most scene points on the model, then the lowest RMS) wins.
+
+Size: a scan knows its size. A template is re-sized from the refined points: along x and z the
+scene points and their closest template points are related by a least-squares scale and offset
+per axis (for a class symmetric about y: the points' radius about the axis instead), the height is the top's height above the support plane (the object stands on it), and
+ICP and the re-sizing alternate a few times. The template's profile is not the object's, which
+limits this (measured: a bottle's diameter along its less-seen axis 5-9% small, its shoulders
+pulling the fit inwards; a round class takes the larger of its two; the points' radius about the
+axis fixes bottles but edge pixels push it outwards on cans, by up to 18%).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nocs_studio.categories import is_symmetric
+from nocs_studio.geometry import make_transform, rotation_about_y, transform_points
+
+from .object_model import ObjectModel, category_template
+from .support_plane import SupportPlane
+
+
+@dataclass(frozen=True)
+class RefineSettings:
+    """Parameters of the refinement.
+
+    Attributes:
+        margin_m: the box is grown by this much to gather the object's scene points.
+        table_clearance_m: points lower than this above the support plane belong to the table.
+        distances_m: ICP correspondence distances, one ICP run each, coarse to fine.
+        model_points: points sampled on the model (the ICP target).
+        resize_rounds: ICP / re-size alternations for a template.
+        max_resize_step: a re-size round changes an extent by at most this factor.
+        select_distance_m: the best start is the one with the most scene points this close to the model.
+        top_percentile: an upright template's height is this percentile of its points' heights.
+        yaw_hypotheses: starting yaws (evenly spaced about the box's vertical) for a class with a front.
+        upright_template: a template's pose is kept upright on the support plane (y along its
+            normal, its bottom on it): a template's profile differs from the object's, and the
+            free fit slides along the mismatch (measured: 2 cm on a bottle), while the contact
+            with the table is exact.
+    """
+
+    margin_m: float = 0.02
+    table_clearance_m: float = 0.004
+    distances_m: tuple[float, ...] = (0.02, 0.01, 0.005, 0.003)
+    model_points: int = 20000
+    resize_rounds: int = 4
+    max_resize_step: float = 1.25
+    yaw_hypotheses: int = 8
+    select_distance_m: float = 0.01
+    top_percentile: float = 99.0
+    upright_template: bool = True
+
+
+@dataclass(frozen=True)
+class Refinement:
+    """A refined object.
+
+    Attributes:
+        world_pose: 4x4 rigid object-to-world transform (box centre, canonical axes).
+        size_m: (3,) metric box extents.
+        model: the model it was fitted with (a template re-sized to ``size_m``).
+        fitness: share of the object's scene points within the finest ICP distance of the model.
+        rmse_m: their RMS distance to the model.
+        point_count: scene points used.
+        warnings: from loading the model, and about a weak fit.
+    """
+
+    world_pose: np.ndarray
+    size_m: np.ndarray
+    model: ObjectModel
+    fitness: float
+    rmse_m: float
+    point_count: int
+    warnings: tuple[str, ...]
+
+
+def object_points(points: np.ndarray, world_pose: np.ndarray, size_m: np.ndarray, plane: SupportPlane | None,
+                  *, settings: RefineSettings = RefineSettings()) -> np.ndarray:
+    """Indices of the scene points inside the object's box grown by ``margin_m``, above the table."""
+    local = transform_points(np.linalg.inv(world_pose), points)
+    inside = np.all(np.abs(local) <= np.asarray(size_m) / 2 + settings.margin_m, axis=1)
+    if plane is not None:
+        inside &= plane.height(points) > settings.table_clearance_m
+    return np.flatnonzero(inside)
+
+
+def _model_cloud(model: ObjectModel, count: int):
+    import open3d as o3d
+
+    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(model.metric_vertices()),
+                                     o3d.utility.Vector3iVector(model.faces.astype(np.int32)))
+    mesh.compute_triangle_normals()
+    return mesh.sample_points_uniformly(count, use_triangle_normal=True)
+
+
+def _icp(source, target, world_pose: np.ndarray, distances: tuple[float, ...]) -> tuple[np.ndarray, float, float]:
+    """Point-to-plane ICP of scene points (world) to the model (object frame); returns the new world pose."""
+    import open3d as o3d
+
+    estimation = o3d.pipelines.registration.TransformationEstimationPointToPlane()
+    criteria = o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=40)
+    world_to_object = np.linalg.inv(world_pose)
+    result = None
+    for distance in distances:
+        result = o3d.pipelines.registration.registration_icp(source, target, distance, world_to_object,
+                                                             estimation, criteria)
+        world_to_object = np.asarray(result.transformation)
+    return np.linalg.inv(world_to_object), float(result.fitness), float(result.inlier_rmse)
+
+
+def _evaluate(source, target, world_pose: np.ndarray, distance: float) -> tuple[float, float]:
+    """(fitness, inlier RMSE) of the scene points against the model at ``world_pose``."""
+    import open3d as o3d
+
+    result = o3d.pipelines.registration.evaluate_registration(source, target, distance, np.linalg.inv(world_pose))
+    return float(result.fitness), float(result.inlier_rmse)
+
+
+def _resize(local: np.ndarray, model_points: np.ndarray, size_m: np.ndarray, *, distance_m: float,
+            max_step: float) -> np.ndarray:
+    """New extents from points in the object frame and their closest model points (least squares per axis)."""
+    from scipy.spatial import cKDTree
+
+    gap, nearest = cKDTree(model_points).query(local, distance_upper_bound=distance_m)
+    close = np.isfinite(gap)
+    if close.sum() < 30:
+        return size_m
+    p, q = local[close], model_points[nearest[close]]
+    new = np.array(size_m, dtype=np.float64)
+    for axis in range(3):
+        qa = q[:, axis] - q[:, axis].mean()
+        spread = float(qa @ qa)
+        if spread < len(qa) * (0.1 * size_m[axis]) ** 2:  # the points do not span this axis
+            continue
+        factor = float(qa @ (p[:, axis] - p[:, axis].mean())) / spread
+        new[axis] *= np.clip(factor, 1 / max_step, max_step)
+    return new
+
+
+def _yaw_hypotheses(world_pose: np.ndarray, size_m: np.ndarray, class_id: int, count: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Starting (pose, size) pairs: the box as given, and for a class with a front ``count`` yaws about its vertical.
+
+    A yaw near a quarter turn swaps the box's horizontal extents (the box's x runs along the
+    footprint's longer side, which need not be the object's x).
+    """
+    size = np.asarray(size_m, dtype=np.float64)
+    if is_symmetric(class_id):
+        return [(world_pose, size)]
+    out = []
+    for k in range(count):
+        yaw = 2 * np.pi * k / count
+        pose = world_pose @ make_transform(rotation_about_y(yaw), np.zeros(3))
+        swapped = abs(np.sin(yaw)) > abs(np.cos(yaw)) + 1e-9
+        out.append((pose, size[[2, 1, 0]] if swapped else size.copy()))
+    return out
+
+
+def stand_upright(world_pose: np.ndarray, size_m: np.ndarray, plane: SupportPlane) -> np.ndarray:
+    """The pose turned to y along the plane normal (keeping its yaw) and moved to stand on the plane."""
+    up = plane.normal
+    x = world_pose[:3, 0] - (world_pose[:3, 0] @ up) * up
+    x /= np.linalg.norm(x)
+    rotation = np.stack([x, up, np.cross(x, up)], axis=1)
+    centre = world_pose[:3, 3] - (plane.height(world_pose[:3, 3][None])[0] - size_m[1] / 2) * up
+    return make_transform(rotation, centre)
+
+
+def refine_object(
+    points: np.ndarray,
+    *,
+    world_pose: np.ndarray,
+    size_m: np.ndarray,
+    class_id: int,
+    model: ObjectModel | None = None,
+    plane: SupportPlane | None = None,
+    settings: RefineSettings = RefineSettings(),
+) -> Refinement:
+    """Refine an object's pose (and, without a scan, its size) against the scene points.
+
+    Args:
+        points: (N, 3) scene points, world frame (``Reconstruction.measured_points``).
+        world_pose: 4x4 initial object-to-world pose (the click box, or a hand-placed one).
+        size_m: (3,) initial box extents.
+        class_id: the object's class (templates, symmetry).
+        model: the instance's scan (``object_model.load_scan``); None: the class template.
+        plane: the support plane (its points are left out).
+        settings: see ``RefineSettings``.
+
+    Raises:
+        ValueError: fewer than 20 scene points in the object's box.
+    """
+    import open3d as o3d
+
+    points = np.asarray(points, dtype=np.float64)
+    index = object_points(points, world_pose, size_m, plane, settings=settings)
+    if len(index) < 20:
+        raise ValueError(f"only {len(index)} scene points in the object's box: place it on the object first")
+    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[index]))
+    warnings = list(model.warnings) if model is not None else []
+    best = None
+    scan_target = _model_cloud(model, settings.model_points) if model is not None else None
+    for pose, size in _yaw_hypotheses(world_pose, size_m, class_id, settings.yaw_hypotheses):
+        if model is not None:
+            candidate_model, target = model, scan_target
+            pose, fitness, rmse = _icp(source, target, pose, settings.distances_m)
+        else:
+            for _ in range(settings.resize_rounds):
+                candidate_model = category_template(class_id, size)
+                target = _model_cloud(candidate_model, settings.model_points)
+                pose, fitness, rmse = _icp(source, target, pose, settings.distances_m)
+                upright = settings.upright_template and plane is not None
+                if upright:
+                    pose = stand_upright(pose, size, plane)
+                local = transform_points(np.linalg.inv(pose), points[index])
+                size = _resize(local, np.asarray(target.points), size, distance_m=settings.distances_m[1],
+                               max_step=settings.max_resize_step)
+                if is_symmetric(class_id):  # round: one diameter, from the better-seen axis (the larger)
+                    size[0] = size[2] = max(size[0], size[2])
+                if upright:  # standing on the table, its height is the top's height above its footprint
+                    footprint = np.all(np.abs(local[:, [0, 2]]) <= size[[0, 2]] / 2, axis=1)
+                    if footprint.sum() >= 20:
+                        heights = plane.height(points[index][footprint])
+                        size[1] = float(np.percentile(heights, settings.top_percentile))
+            candidate_model = category_template(class_id, size)
+            target = _model_cloud(candidate_model, settings.model_points)
+            pose, fitness, rmse = _icp(source, target, pose, settings.distances_m[-2:])
+            if settings.upright_template and plane is not None:
+                pose = stand_upright(pose, size, plane)
+                fitness, rmse = _evaluate(source, target, pose, settings.distances_m[-1])
+        # which start won: the share of scene points near the model at a loose distance, where a
+        # handle or a lens that only roughly matches the template's still counts (at the fine
+        # distance only the body does, the same on every side); near-ties go to the tighter fit
+        coverage, _ = _evaluate(source, target, pose, settings.select_distance_m)
+        key = (round(coverage, 2), round(fitness, 2), -rmse)
+        if best is None or key > best[0]:
+            best = (key, pose, candidate_model, fitness, rmse)
+    _, pose, chosen, fitness, rmse = best
+    if fitness < 0.5:
+        warnings.append(f"weak fit: only {100 * fitness:.0f}% of the object's scene points lie on the model")
+    return Refinement(pose, np.asarray(chosen.size_m, dtype=np.float64), chosen, fitness, rmse, len(index),
+                      tuple(warnings))

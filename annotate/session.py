@@ -1,0 +1,191 @@
+"""An annotation session: a sequence, its project (labels), its reconstruction, and the engine's actions.
+
+What ``nocs-studio annotate`` runs and what the viewer's annotation mode will call: open a
+sequence and its project (reconstructing once; later sessions reuse the project's saved
+trajectory, so the labels keep their world frame), add an object from a click (box
+initialisation, then ICP of its scan or the class template), re-refine one, export.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from nocs_studio.categories import class_name
+from nocs_studio.errors import NocsError
+from nocs_studio.frames import Sequence
+
+from .init_objects import click_to_world, init_box_from_click
+from .object_model import load_scan
+from .reconstruct import Reconstruction, reconstruct
+from .refine import Refinement, refine_object
+from .store import LabelStore
+from .trajectory_file import TRAJECTORY_FILE, load_trajectory, save_trajectory, with_saved_trajectory
+
+
+def default_project_dir(sequence_path: str | os.PathLike) -> Path:
+    """``<sequence folder>_annotation`` beside the sequence (never inside the data)."""
+    path = Path(sequence_path).resolve()
+    return path.parent / f"{path.name}_annotation"
+
+
+@dataclass
+class AnnotationSession:
+    """An open sequence with its label store and reconstruction.
+
+    Attributes:
+        sequence: the frames (the project's saved camera poses attached once reconstructed).
+        store: the project's labels.
+        reconstruction: the fused scene, trajectory and support plane.
+        project_dir: the project folder.
+    """
+
+    sequence: Sequence
+    store: LabelStore
+    reconstruction: Reconstruction
+    project_dir: Path
+
+    @classmethod
+    def open(
+        cls,
+        sequence_path: str | os.PathLike,
+        *,
+        project_dir: str | os.PathLike | None = None,
+        gts_dir: str | os.PathLike | None = None,
+        track: bool = False,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> AnnotationSession:
+        """Open a sequence folder (REAL275 layout) and its project, reconstructing when the project has no trajectory.
+
+        Args:
+            sequence_path: the frame folder (e.g. ``real/test/scene_1``).
+            project_dir: the project folder (default ``default_project_dir``).
+            gts_dir: GT pickles to show beside the labels (not used by the engine itself).
+            track: track the camera even when the sequence has poses (first reconstruction only).
+            progress: ``progress(done, total)`` per reconstructed frame.
+
+        Raises:
+            DataError: unreadable sequence or project files (naming the file).
+        """
+        from nocs_studio.io.dataset import open_nocs_sequence
+
+        sequence = open_nocs_sequence(sequence_path, gts_dir=gts_dir)
+        project = Path(project_dir) if project_dir is not None else default_project_dir(sequence_path)
+        store = LabelStore.open(project, sequence=Path(sequence_path).resolve())
+        try:
+            saved = load_trajectory(project)
+            if saved is not None:
+                sequence = with_saved_trajectory(sequence, saved, path=project / TRAJECTORY_FILE)
+                result = reconstruct(sequence, progress=progress)
+            else:
+                result = reconstruct(sequence, use_sequence_poses=not track, progress=progress)
+                save_trajectory(project, sequence, result)
+                sequence = Sequence(list(sequence.frame_ids), sequence.__getitem__, camera_to_world=result.camera_to_world)
+        except BaseException:
+            store.close()
+            raise
+        return cls(sequence, store, result, project)
+
+    def close(self) -> None:
+        """Close the label store (final snapshot)."""
+        self.store.close()
+
+    def __enter__(self) -> AnnotationSession:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def add_object_from_click(
+        self,
+        frame_index: int,
+        u: float,
+        v: float,
+        *,
+        class_id: int,
+        mesh_path: str | os.PathLike | None = None,
+        instance_name: str = "",
+        refine: bool = True,
+    ) -> tuple[str, Refinement | None]:
+        """Add the object under pixel (u, v) of a frame: box from the click, then ICP; saved at once.
+
+        Args:
+            frame_index: the clicked frame.
+            u / v: the pixel.
+            class_id: the object's class.
+            mesh_path: its scan, if there is one (its units are checked against the box).
+            instance_name: its name (default: the scan's file name, else ``<class>_<id>``).
+            refine: run ICP (else the object keeps the click box, status ``draft``).
+
+        Returns:
+            ``(object id, refinement or None)``.
+
+        Raises:
+            InitError: nothing above the table at the click. DataError: a bad mesh file.
+        """
+        rec = self.reconstruction
+        if rec.plane is None:
+            from .init_objects import InitError
+
+            raise InitError("no support plane was found: place the object by hand")
+        frame = self.sequence[frame_index]
+        click = click_to_world(u, v, frame.depth_m, frame.intrinsics, rec.camera_to_world[frame_index])
+        init = init_box_from_click(rec.measured_points, click, rec.plane, normals=rec.measured_normals,
+                                   class_id=class_id)
+        pose, size, result = init.world_pose, init.size_m, None
+        if refine:
+            model = None if mesh_path is None else load_scan(mesh_path, class_id=class_id, expected_size_m=init.size_m)
+            result = refine_object(rec.measured_points, world_pose=pose, size_m=size, class_id=class_id, model=model,
+                                   plane=rec.plane)
+            pose, size = result.world_pose, result.size_m
+        name = instance_name or (Path(mesh_path).stem if mesh_path is not None else "")
+        object_id = self.store.add_object(class_id=class_id, world_pose=pose, size_m=size, instance_name=name,
+                                          mesh_path=None if mesh_path is None else os.fspath(Path(mesh_path).resolve()),
+                                          status="refined" if refine else "draft")
+        return object_id, result
+
+    def refine(self, object_id: str) -> Refinement:
+        """Refine an object from its current pose and size (its scan or the template); saved at once."""
+        from .propagate import object_model
+
+        label = self.store.labels.objects[object_id]
+        model = object_model(label, base_dir=self.project_dir) if label.mesh_path else None
+        result = refine_object(self.reconstruction.measured_points, world_pose=label.world_pose, size_m=label.size_m,
+                               class_id=label.class_id, model=model, plane=self.reconstruction.plane)
+        self.store.update_object(object_id, world_pose=result.world_pose, size_m=result.size_m, status="refined")
+        return result
+
+    def export(self, out_dir: str | os.PathLike, *, split: str = "test", scene: int = 1, bop: bool = False,
+               progress: Callable[[int, int], None] | None = None):
+        """Export the labels (all objects but rejected ones) in the REAL275 layout; see ``export.export_real275``."""
+        from .export import export_real275
+        from .propagate import label_objects
+
+        labels = self.store.labels
+        objects = label_objects(labels, base_dir=self.project_dir)
+        if not objects:
+            raise NocsError(f"{self.project_dir}: no objects to export: add one first")
+        return export_real275(out_dir, self.sequence, self.reconstruction.camera_to_world, objects, split=split,
+                              scene=scene, labels=labels, bop=bop, progress=progress)
+
+    def summary(self) -> dict:
+        """The project's state, JSON-ready: frames, trajectory source and warnings, plane, objects."""
+        rec = self.reconstruction
+        labels = self.store.labels
+        return {
+            "project": str(self.project_dir),
+            "frames": len(self.sequence),
+            "pose_source": rec.pose_source,
+            "tracked_frames": int(np.count_nonzero(rec.quality.tracked)),
+            "warnings": list(rec.warnings),
+            "support_plane": None if rec.plane is None else {"normal": np.round(rec.plane.normal, 4).tolist(),
+                                                              "rms_mm": round(1000 * rec.plane.rms_m, 2)},
+            "objects": [{"id": o.object_id, "class": class_name(o.class_id), "name": o.instance_name,
+                         "status": o.status, "size_m": np.round(o.size_m, 4).tolist(),
+                         "position_m": np.round(o.world_pose[:3, 3], 4).tolist(), "mesh": o.mesh_path}
+                        for o in labels.objects.values()],
+        }
