@@ -46,9 +46,16 @@ def _cmd_gt_poses(args: argparse.Namespace) -> int:
 def _cmd_generate(args: argparse.Namespace) -> int:
     from .synth.generate import generate_dataset, parse_shard
 
+    if args.sequence:
+        return _generate_sequences(args, parse_shard(args.shard))
+    stray = [flag for flag, value in (("--frames", args.frames != 60), ("--objects", args.objects is not None),
+                                      ("--no-noise", args.no_noise)) if value]
+    if stray:
+        raise NocsError(f"{', '.join(stray)} only apply with --sequence")
     summary = generate_dataset(
         args.out, split=args.split, count=args.count, seed=args.seed, context=not args.no_context,
-        workers=args.workers, shard=parse_shard(args.shard), scale=args.scale,
+        workers=args.workers, shard=parse_shard(args.shard), scale=args.scale, meshes=args.meshes,
+        backgrounds=args.backgrounds,
     )
     print(f"wrote {summary.written} frames ({summary.skipped} already complete) in {summary.seconds:.1f} s", file=sys.stderr)
     if args.preview:
@@ -57,6 +64,26 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         from .synth.preview import write_preview
 
         print(f"wrote {write_preview(Path(args.out) / 'camera' / args.split, args.preview)}", file=sys.stderr)
+    return 0
+
+
+def _generate_sequences(args: argparse.Namespace, shard: tuple[int, int]) -> int:
+    from .synth.sequence import SequenceSettings, generate_sequences
+
+    unused = [flag for flag, value in (("--no-context", args.no_context), ("--backgrounds", args.backgrounds)) if value]
+    if unused:
+        raise NocsError(f"--sequence makes procedural scenes and does not take {', '.join(unused)}")
+    settings = SequenceSettings(frames=args.frames, num_objects=args.objects, noise=not args.no_noise, scale=args.scale,
+                                meshes=args.meshes)
+    summary = generate_sequences(args.out, split=args.split, count=args.count, seed=args.seed, settings=settings,
+                                 workers=args.workers, shard=shard)
+    print(f"wrote {summary.written} frames ({summary.skipped} already complete) in {summary.seconds:.1f} s", file=sys.stderr)
+    if args.preview:
+        from pathlib import Path
+
+        from .synth.preview import write_preview
+
+        print(f"wrote {write_preview(Path(args.out) / 'real' / args.split, args.preview)}", file=sys.stderr)
     return 0
 
 
@@ -69,8 +96,63 @@ def _cmd_view(args: argparse.Namespace) -> int:
         raise NocsError(f"the viewer is not installed ({exc.name} is missing): pip install -e . "
                         "in the project (with viser)") from None
 
-    run_viewer(args.path, results_dir=args.results, gts_dir=args.gts, host=args.host, port=args.port)
+    run_viewer(args.path, results_dir=args.results, model=args.model, device=args.device, gts_dir=args.gts,
+               host=args.host, port=args.port)
     return 0
+
+
+def _cmd_predict(args: argparse.Namespace) -> int:
+    from .predict_dataset import predict_dataset
+
+    if args.threads is not None:
+        if args.threads < 1:
+            raise NocsError(f"--threads must be at least 1, got {args.threads}")
+        import torch
+
+        torch.set_num_threads(args.threads)
+    summary = predict_dataset(
+        args.data, args.out, method=args.method, checkpoint=args.model, gts_dir=args.gts,
+        limit=args.limit, device=args.device, batch_size=args.batch_size, gt_masks=args.gt_masks, seed=args.seed,
+    )
+    print(f"wrote {summary.frames} results pickles to {summary.out_dir} ({summary.detections} detections, "
+          f"{summary.failed_fits} dropped for a failed pose fit)", file=sys.stderr)
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    import os
+
+    from .train.config import SourceSpec, train_config
+
+    changes: dict = {}
+    sources = [SourceSpec(path, kind=kind, nocs=kind != "coco")
+               for kind in ("camera", "real", "coco") for path in getattr(args, kind) or ()]
+    if sources:
+        changes["sources"] = sources
+    for name in ("val", "seed", "batch_size", "checkpoint_every", "val_every", "val_frames", "log_every", "workers",
+                 "init_weights"):
+        if getattr(args, name) is not None:
+            changes[name] = getattr(args, name)
+    try:
+        config = train_config(args.preset, file=args.config, **changes)
+    except ValueError as exc:
+        raise NocsError(str(exc)) from None
+    threads = args.threads
+    if threads is None:  # all cores, shared by the processes torchrun starts on this machine
+        threads = max(1, (os.cpu_count() or 1) // int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
+    from .train.loop import train
+
+    result = train(config, args.out, resume=args.resume or False, until_step=args.until, device=args.device,
+                   threads=threads)
+    if int(os.environ.get("RANK", "0")) == 0:
+        print(f"trained to step {result.step}; checkpoint {result.checkpoint}; log {result.log}", file=sys.stderr)
+    return 0
+
+
+def _cmd_annotate(args: argparse.Namespace) -> int:
+    from annotate.cli_command import run_annotate_command  # the engine (open3d) loads only for this command
+
+    return run_annotate_command(args)
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -146,6 +228,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-context", action="store_true", help="non-context baseline: random floating poses")
     p.add_argument("--scale", type=float, default=1.0, help="image size relative to 640x480 (default 1)")
     p.add_argument("--preview", metavar="SHEET.png", help="also write a contact sheet of a few of the frames")
+    p.add_argument("--meshes", metavar="DIR",
+                   help="draw the classes found in DIR from its meshes: OBJ/PLY/GLB files in folders named "
+                   "after their class (y up, metres), or the public obj_models layout (ShapeNet synsets, real_*)")
+    p.add_argument("--backgrounds", metavar="DIR",
+                   help="real RGB-D backgrounds instead of procedural rooms: NAME_color.png + NAME_depth.png (uint16 mm) "
+                   "with intrinsics.json/.txt, or NOCS data such as real/test/scene_1 (the paper's setting)")
+    p.add_argument("--sequence", action="store_true",
+                   help="RGB-D sequences in the REAL275 layout instead: COUNT static tabletop scenes "
+                   "(real/SPLIT/scene_N/ with poses.txt, gts/, obj_models/real_SPLIT/) filmed by a hand-held camera")
+    p.add_argument("--frames", type=int, default=60, help="with --sequence: frames per scene, 2..300 (default 60)")
+    p.add_argument("--objects", type=int, default=None, help="with --sequence: category objects per scene, 1..8 (default 4-8)")
+    p.add_argument("--no-noise", action="store_true", help="with --sequence: clean depth and colour (no sensor noise)")
     p.set_defaults(func=_cmd_generate)
 
     p = sub.add_parser(
@@ -157,16 +251,94 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("path", metavar="PATH", help="dataset, split, scene folder or RGB-D folder")
     p.add_argument("--results", metavar="DIR", help="folder of results_*.pkl to show as detections")
+    p.add_argument("--model", metavar="CKPT", help="checkpoint to run on the frames (in the background, cached "
+                   "per frame); the UI offers the checkpoints next to it and in a models/ folder there")
+    p.add_argument("--device", default="auto", help="with --model: torch device (default auto: CUDA when available)")
     p.add_argument("--gts", metavar="DIR", help="gts folder of GT pickles (poses of the GT boxes)")
     p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8080, help="port (default 8080)")
     p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser(
+        "predict",
+        help="run the model (or a baseline) over a dataset and write results pickles for eval",
+        description="Detect objects and fit their poses in every frame of a NOCS dataset (CAMERA / REAL275 "
+        "layout) and write one results_*.pkl per frame (public format, with the GT of the data's gts folder) "
+        "so that `nocs-studio eval OUT` scores them.",
+    )
+    p.add_argument("data", metavar="DATA", help="dataset root, split or frame folder")
+    p.add_argument("--model", metavar="CKPT", help="model checkpoint (needed by nocs and icp-baseline)")
+    p.add_argument("--out", metavar="DIR", required=True, help="folder for the results pickles")
+    p.add_argument("--method", choices=("nocs", "icp-baseline", "oracle"), default="nocs",
+                   help="nocs: network + NOCS fitter (default); icp-baseline: network masks + ICP of the depth to a "
+                   "random model of the class; oracle: GT masks + GT NOCS maps through the fitter (its ceiling)")
+    p.add_argument("--limit", type=int, metavar="N", help="only the first N frames")
+    p.add_argument("--gts", metavar="DIR", help="GT pickles (default: the gts folder next to the data)")
+    p.add_argument("--device", default="auto", help="torch device: auto (CUDA when available), cpu, cuda:0...")
+    p.add_argument("--threads", type=int, help="torch CPU threads (default: torch's choice)")
+    p.add_argument("--batch-size", type=int, default=1, help="frames per network call (default 1; more on a GPU)")
+    p.add_argument("--gt-masks", action="store_true",
+                   help="with icp-baseline: ICP on the GT masks instead of the network's (its ceiling; no --model)")
+    p.add_argument("--seed", type=int, default=0, help="RANSAC / ICP seed (default 0)")
+    p.set_defaults(func=_cmd_predict)
+
+    p = sub.add_parser(
+        "train",
+        help="train the NOCS R-CNN (presets cpu / paper, config file, resume, torchrun for DDP)",
+        description="Train on NOCS-layout datasets mixed by weight (default CAMERA:REAL:COCO = 3:1:1 over the kinds "
+        "given), with the paper's augmentation, SGD and staged schedule; JSONL log, periodic validation mAP, "
+        "atomic checkpoints, exact --resume. Multi-GPU / multi-node: start it with torchrun.",
+    )
+    p.add_argument("--out", metavar="DIR", required=True, help="run folder: checkpoint.pt, model.pt, train_log.jsonl")
+    p.add_argument("--preset", choices=("cpu", "paper"), default="cpu", help="model preset and its schedule (default cpu)")
+    p.add_argument("--config", metavar="FILE", help="JSON or TOML file of training settings (over the preset)")
+    p.add_argument("--camera", action="append", metavar="PATH", help="CAMERA-style data (repeatable)")
+    p.add_argument("--real", action="append", metavar="PATH", help="REAL data (repeatable)")
+    p.add_argument("--coco", action="append", metavar="PATH",
+                   help="masks-only data in the NOCS layout: no NOCS loss (COCO-style; repeatable)")
+    p.add_argument("--val", metavar="PATH", help="validation data with GT poses (mAP logged every --val-every steps)")
+    p.add_argument("--val-every", type=int, help="steps between validations")
+    p.add_argument("--val-frames", type=int, help="validation frames")
+    p.add_argument("--batch-size", type=int, help="images per step and process")
+    p.add_argument("--seed", type=int, help="initial weights, samples and augmentation")
+    p.add_argument("--checkpoint-every", type=int, help="steps between checkpoints")
+    p.add_argument("--log-every", type=int, help="steps between log lines")
+    p.add_argument("--workers", type=int, help="data loader processes (default 0)")
+    p.add_argument("--init-weights", metavar="FILE", help="start from these weights: a checkpoint of the same preset, "
+                   "or torchvision's maskrcnn_resnet50_fpn_coco / resnet50 .pth files (paper preset; matching tensors)")
+    p.add_argument("--resume", action="store_true", help="continue exactly from OUT/checkpoint.pt")
+    p.add_argument("--until", type=int, metavar="STEP", help="stop after STEP steps in total (train in chunks)")
+    p.add_argument("--device", default="auto", help="auto (CUDA when available), cpu, cuda...")
+    p.add_argument("--threads", type=int, help="torch CPU threads (default: all cores, split between local processes)")
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser(
+        "annotate",
+        help="annotation engine: reconstruct a sequence, add objects by clicks, export labels (no UI yet)",
+        description="Open an RGB-D sequence (REAL275 layout) and its annotation project: reconstruct it once "
+        "(the project keeps the trajectory), optionally add an object from a click (box, then ICP of its scan "
+        "or the class template), print the project state as JSON, and optionally export the labels in the "
+        "REAL275 layout (masks and NOCS maps rendered for every frame).",
+    )
+    p.add_argument("sequence", metavar="SEQ", help="a frame folder, e.g. real/test/scene_1")
+    p.add_argument("--project", metavar="DIR", help="project folder (default: SEQ_annotation beside SEQ)")
+    p.add_argument("--track", action="store_true", help="track the camera even if the sequence has poses")
+    p.add_argument("--click", nargs=4, metavar=("FRAME", "U", "V", "CLASS"),
+                   help="add the object under pixel (U, V) of frame index FRAME; CLASS: a name or id")
+    p.add_argument("--mesh", metavar="FILE", help="with --click: the object's scan (metres; mm / cm are detected)")
+    p.add_argument("--name", default="", help="with --click: the instance name")
+    p.add_argument("--export", metavar="DIR", help="export the labels in the REAL275 layout to DIR (replaced whole)")
+    p.add_argument("--bop", action="store_true", help="with --export: also write BOP scene_gt/scene_camera/masks")
+    p.add_argument("--split", default="test", help="with --export: the REAL split name (default test)")
+    p.set_defaults(func=_cmd_annotate)
+
+    p = sub.add_parser(
         "bench",
         help="run a benchmark and print JSON (figure, baseline in the same run, ratio, machine)",
     )
-    p.add_argument("name", metavar="NAME", help="benchmark name: fit, eval, view")
+    from benchmarks import BENCHMARKS  # a tuple of names: importing it loads nothing heavy
+
+    p.add_argument("name", metavar="NAME", choices=BENCHMARKS, help=f"one of: {', '.join(BENCHMARKS)}")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for a smoke run)")
     p.add_argument("--json", metavar="FILE", help="also write the JSON to FILE")
     p.set_defaults(func=_cmd_bench)

@@ -9,6 +9,8 @@ cylinder is a can, trained with the symmetry loss and scored with the symmetric 
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 import torch
@@ -133,8 +135,10 @@ def _pose_errors(prediction, depth, gt):
     return errors
 
 
-def overfit(*, seed: int = 0, steps: int = 80, head_lr_factor: float = 3.0):
-    """Train the tiny model on the frames; return the (degrees, cm) errors per object."""
+@functools.lru_cache(maxsize=2)
+def train_tiny_model(*, seed: int = 0, steps: int = 80, head_lr_factor: float = 3.0):
+    """Train the tiny model on the frames; return it (eval mode) and the frames. Cached: the
+    session trains it once for this test and tests/test_pipeline.py (treat both as read-only)."""
     torch.manual_seed(seed)
     frames = _frames(np.random.default_rng(seed))
     images = [f[0] for f in frames]
@@ -152,7 +156,13 @@ def overfit(*, seed: int = 0, steps: int = 80, head_lr_factor: float = 3.0):
         sum(losses.values()).backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
         optimizer.step()
-    model.eval()
+    return model.eval(), frames
+
+
+def overfit(*, seed: int = 0, steps: int = 80, head_lr_factor: float = 3.0):
+    """Train the tiny model on the frames; return the (degrees, cm) errors per object."""
+    model, frames = train_tiny_model(seed=seed, steps=steps, head_lr_factor=head_lr_factor)
+    images = [f[0] for f in frames]
     with torch.no_grad():
         predictions = to_image_predictions(model(images))
     return [err for f, p in zip(frames, predictions) for err in _pose_errors(p, f[2], f[3])]

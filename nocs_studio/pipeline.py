@@ -1,0 +1,202 @@
+"""The inference pipeline: RGB-D frame -> NOCS R-CNN -> per-object NOCS maps -> fitted poses.
+
+``Predictor.load(checkpoint)`` builds the network a checkpoint describes on the best device (CUDA
+when available); ``predict(rgb, depth_m, intrinsics)`` runs it and lifts every detection's NOCS
+map with the depth into a metric pose and size with ``fit_similarity`` (``fit_nocs_pose``, also
+used on ground-truth masks and NOCS maps by ``nocs-studio predict --method oracle``).
+
+torch is imported only by ``Predictor``, so that the fitting half stays cheap to import.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .detection import Detection, FitReport
+from .geometry import FitError, Intrinsics, backproject, fit_similarity
+
+SHIPPED_CHECKPOINT = Path(__file__).parent / "data" / "models" / "nocs_cpu.pt"
+"""Where the package's trained ``cpu`` checkpoint lives once one ships (issue 4)."""
+
+
+def default_checkpoint() -> Path | None:
+    """The shipped ``cpu`` checkpoint, or None while the package has none."""
+    return SHIPPED_CHECKPOINT if SHIPPED_CHECKPOINT.is_file() else None
+
+
+MIN_FIT_POINTS = 8
+"""Fewer mask pixels with depth than this are not fitted (a handful of pixels gives no pose)."""
+
+
+def fit_nocs_pose(
+    class_id: int,
+    mask: np.ndarray,
+    nocs_map: np.ndarray,
+    depth_m: np.ndarray,
+    intrinsics: Intrinsics,
+    *,
+    rng: np.random.Generator | int | None = 0,
+    handle_visible: bool = True,
+    fit_options: dict | None = None,
+):
+    """Fit one object's pose and size from its mask, NOCS map and the frame's depth.
+
+    Args:
+        class_id: the object's class id.
+        mask: (H, W) bool instance mask.
+        nocs_map: (H, W, 3) NOCS values in [0, 1] (only the mask's pixels are read).
+        depth_m: (H, W) depth in metres (0 = no measurement).
+        intrinsics: the camera of the image.
+        rng: the RANSAC's random generator or seed.
+        handle_visible: recorded in the pose (mugs: whether the handle is seen).
+        fit_options: extra keyword options of ``fit_similarity``.
+
+    Returns:
+        ``(pose or None, FitReport)``: a ``FitError`` becomes a None pose with the reason.
+    """
+    start = time.perf_counter()
+    mask = np.asarray(mask, dtype=bool)
+    points, (rows, cols) = backproject(depth_m, intrinsics, mask)
+    n = len(points)
+    if n < MIN_FIT_POINTS:
+        reason = f"only {n} mask pixels have depth (need {MIN_FIT_POINTS})"
+        return None, FitReport(ok=False, reason=reason, num_points=n, time_s=time.perf_counter() - start)
+    nocs = np.clip(np.asarray(nocs_map)[rows, cols].astype(np.float64), 0.0, 1.0)
+    try:
+        fit = fit_similarity(nocs, points, rng=rng, **(fit_options or {}))
+    except FitError as exc:
+        return None, FitReport(ok=False, reason=str(exc), num_points=n, time_s=time.perf_counter() - start)
+    inlier_pixels = np.stack([rows[fit.inliers], cols[fit.inliers]], axis=1).astype(np.int32)
+    report = FitReport(
+        ok=True,
+        num_points=n,
+        inlier_ratio=float(fit.inlier_ratio),
+        rms_residual_m=float(fit.rms_residual_m),
+        inlier_pixels=inlier_pixels,
+        time_s=time.perf_counter() - start,
+    )
+    return fit.pose(int(class_id), handle_visible=handle_visible), report
+
+
+def resolve_device(device: str = "auto"):
+    """``"auto"`` -> CUDA when available, else CPU; any other torch device string as given."""
+    import torch
+
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(device)
+
+
+class Predictor:
+    """A NOCS R-CNN plus the pose fitter: frames in, ``Detection`` lists out.
+
+    Args:
+        model: a ``NocsRCNN`` (``nocs_studio.model.build_model``), moved to ``device`` here.
+        device: ``"auto"`` (CUDA when available), ``"cpu"``, ``"cuda:1"``...
+        batch_size: images per network call in ``predict_batch``.
+        seed: RANSAC seed; every frame's fits start from it, so results do not depend on order.
+        min_score: detections scoring lower are dropped before fitting (0 keeps all the network
+            returns, which is what the AP evaluation wants; a viewer may prefer 0.5).
+        fit_options: extra keyword options of ``fit_similarity``.
+    """
+
+    def __init__(self, model, *, device: str = "auto", batch_size: int = 2, seed: int = 0,
+                 min_score: float = 0.0, fit_options: dict | None = None):
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be at least 1, got {batch_size}")
+        self.min_score = float(min_score)
+        self.device = resolve_device(device)
+        self.model = model.to(self.device).eval()
+        self.config = model.config
+        self.batch_size = int(batch_size)
+        self.seed = int(seed)
+        self.fit_options = dict(fit_options or {})
+
+    @classmethod
+    def load(cls, checkpoint: str | os.PathLike, *, device: str = "auto", preset: str | None = None,
+             **options) -> Predictor:
+        """A predictor for a checkpoint file (``nocs_studio.model.save_checkpoint``).
+
+        Args:
+            checkpoint: the file.
+            device: see the class.
+            preset: if given, the preset the checkpoint must come from.
+            **options: the class's other keyword options.
+
+        Raises:
+            DataError: the file is missing, corrupt, or from another preset.
+        """
+        from .model.checkpoint import load_checkpoint
+
+        loaded = load_checkpoint(checkpoint, preset=preset, map_location="cpu")
+        return cls(loaded.model, device=device, **options)
+
+    def detect(self, rgbs: Sequence[np.ndarray], depths_m: Sequence[np.ndarray] | None = None):
+        """The network alone on a batch: one ``ImagePrediction`` per image (no fitting)."""
+        from .model.inference import predict as run_network
+
+        return run_network(self.model, rgbs, depths_m)
+
+    def fit(self, prediction, depth_m: np.ndarray, intrinsics: Intrinsics) -> list[Detection]:
+        """Fit a pose to every detection of one ``ImagePrediction``."""
+        rng = np.random.default_rng(self.seed)
+        detections = []
+        for k in range(len(prediction)):
+            if prediction.scores[k] < self.min_score:
+                continue
+            class_id = int(prediction.class_ids[k])
+            # No basis to predict a mug's handle visibility from the network: assume it is seen
+            # (the conservative choice: the non-symmetric rotation error is the stricter one).
+            pose, report = fit_nocs_pose(
+                class_id, prediction.masks[k], prediction.nocs[k], depth_m, intrinsics,
+                rng=rng, handle_visible=True, fit_options=self.fit_options,
+            )
+            detections.append(Detection(
+                class_id=class_id,
+                score=float(prediction.scores[k]),
+                box_xyxy=prediction.boxes_xyxy[k],
+                mask=prediction.masks[k],
+                nocs_map=prediction.nocs[k],
+                pose=pose,
+                fit=report,
+            ))
+        return detections
+
+    def predict(self, rgb: np.ndarray, depth_m: np.ndarray, intrinsics: Intrinsics) -> list[Detection]:
+        """Detections of one RGB-D frame (``rgb`` (H, W, 3) uint8, ``depth_m`` (H, W) metres)."""
+        return self.predict_batch([rgb], [depth_m], intrinsics)[0]
+
+    def predict_batch(
+        self,
+        rgbs: Sequence[np.ndarray],
+        depths_m: Sequence[np.ndarray],
+        intrinsics: Intrinsics | Sequence[Intrinsics],
+    ) -> list[list[Detection]]:
+        """Detections of several frames; the network runs ``batch_size`` images at a time.
+
+        Args:
+            rgbs: (H, W, 3) uint8 images.
+            depths_m: their (H, W) depth maps in metres.
+            intrinsics: one camera for all frames, or one per frame.
+        """
+        rgbs, depths_m = list(rgbs), list(depths_m)
+        if len(rgbs) != len(depths_m):
+            raise ValueError(f"got {len(rgbs)} images but {len(depths_m)} depth maps")
+        cameras = [intrinsics] * len(rgbs) if isinstance(intrinsics, Intrinsics) else list(intrinsics)
+        if len(cameras) != len(rgbs):
+            raise ValueError(f"got {len(rgbs)} images but {len(cameras)} intrinsics")
+        for rgb, depth in zip(rgbs, depths_m):
+            if np.shape(depth) != np.shape(rgb)[:2]:
+                raise ValueError(f"depth {np.shape(depth)} does not match the image {np.shape(rgb)[:2]}")
+        out: list[list[Detection]] = []
+        for start in range(0, len(rgbs), self.batch_size):
+            chunk = slice(start, start + self.batch_size)
+            predictions = self.detect(rgbs[chunk], depths_m[chunk])
+            for prediction, depth, camera in zip(predictions, depths_m[chunk], cameras[chunk]):
+                out.append(self.fit(prediction, depth, camera))
+        return out
