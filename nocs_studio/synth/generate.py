@@ -60,6 +60,18 @@ def parse_shard(text: str) -> tuple[int, int]:
     return index, count
 
 
+def check_run_options(*, split: str, count: int, workers: int, shard: tuple[int, int]) -> None:
+    """The options every generation run shares (datasets and sequences); ``NocsError`` if bad."""
+    if split not in SPLITS:
+        raise NocsError(f"--split must be one of {', '.join(SPLITS)}, got {split!r}")
+    if count < 1:
+        raise NocsError(f"--count must be at least 1, got {count}")
+    if workers < 1:
+        raise NocsError(f"--workers must be at least 1, got {workers}")
+    if not 0 <= shard[0] < shard[1]:
+        raise NocsError(f"shard {shard[0]}/{shard[1]}: need 0 <= i < n")
+
+
 def _intrinsics(scale: float) -> Intrinsics:
     return CAMERA_INTRINSICS if scale == 1.0 else CAMERA_INTRINSICS.scaled(scale)
 
@@ -202,16 +214,9 @@ def generate_dataset(
     Raises:
         NocsError: bad arguments; DataError: the folder holds another dataset.
     """
-    if split not in SPLITS:
-        raise NocsError(f"--split must be one of {', '.join(SPLITS)}, got {split!r}")
-    if count < 1:
-        raise NocsError(f"--count must be at least 1, got {count}")
-    if workers < 1:
-        raise NocsError(f"--workers must be at least 1, got {workers}")
+    check_run_options(split=split, count=count, workers=workers, shard=shard)
     if not 0 < scale <= 1.0 or round(640 * scale) < 32:
         raise NocsError(f"--scale must be in (0.05, 1], got {scale}")
-    if not 0 <= shard[0] < shard[1]:
-        raise NocsError(f"shard {shard[0]}/{shard[1]}: need 0 <= i < n")
     recipe = replace(recipe or FrameRecipe(), context=context)
     if meshes is not None:
         recipe = replace(recipe, meshes=str(Path(meshes).resolve()))

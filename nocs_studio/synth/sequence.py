@@ -48,7 +48,7 @@ from ..io.meta import MetaLine
 from ..io.nocs_files import write_color, write_coord, write_depth, write_mask, write_meta
 from ..io.obj_models import write_real_extents
 from .background import Background
-from .generate import GenerateSummary, _check_or_write_settings
+from .generate import GenerateSummary, _check_or_write_settings, check_run_options
 from .materials import Material, sample_material
 from .placement import SupportPlane, detect_support_plane, place_on_plane
 from .render import SceneObject, render
@@ -450,14 +450,7 @@ def generate_sequences(
     Raises:
         NocsError: bad arguments; DataError: the folder holds another dataset.
     """
-    if split not in SPLITS:
-        raise NocsError(f"--split must be one of {', '.join(SPLITS)}, got {split!r}")
-    if count < 1:
-        raise NocsError(f"--count must be at least 1, got {count}")
-    if workers < 1:
-        raise NocsError(f"--workers must be at least 1, got {workers}")
-    if not 0 <= shard[0] < shard[1]:
-        raise NocsError(f"shard {shard[0]}/{shard[1]}: need 0 <= i < n")
+    check_run_options(split=split, count=count, workers=workers, shard=shard)
     settings.check()
     if settings.meshes:
         settings = replace(settings, meshes=str(Path(settings.meshes).resolve()))
