@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import DataError
 from .atomic import atomic_write_bytes
 from .meta import MetaLine, read_meta, write_meta
+from .text import read_bytes
 
 __all__ = [
     "COMPOSED_NO_DEPTH_MM",
@@ -56,14 +57,7 @@ _MAX_DEPTH_MM = np.iinfo(np.uint16).max
 def _read_image(path: str | os.PathLike) -> tuple[Path, np.ndarray]:
     """Decode an image file unchanged (bit depth and channels kept); DataError if unusable."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise DataError(path, "file not found") from None
-    except IsADirectoryError:
-        raise DataError(path, "is a folder, expected an image file") from None
-    except OSError as exc:
-        raise DataError(path, f"cannot read file ({exc.strerror or exc})") from None
+    data = read_bytes(path, kind="an image file")
     image = None
     if data:
         # OpenCV logs decoder complaints to stderr; the DataError below says it in one line.

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError
+from .text import read_bytes
 
 _LATIN1_NAMES = frozenset({"latin1", "latin-1", "iso-8859-1", "iso8859-1", "l1"})
 
@@ -140,12 +141,5 @@ def safe_load_pickle(path: str | os.PathLike) -> object:
         DataError: missing or unreadable file, forbidden global, corrupt pickle.
     """
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise DataError(path, "file not found") from None
-    except IsADirectoryError:
-        raise DataError(path, "is a folder, expected a pickle file") from None
-    except OSError as exc:
-        raise DataError(path, f"cannot read file ({exc.strerror or exc})") from None
+    data = read_bytes(path, kind="a pickle file")
     return safe_loads(data, source=path)

@@ -1,4 +1,4 @@
-"""Reading the small text files of the NOCS layouts (meta lines, extents, camera poses)."""
+"""Reading files with one clear ``DataError`` for a missing, unreadable or wrong kind of file."""
 
 from __future__ import annotations
 
@@ -17,5 +17,18 @@ def read_text(path: str | os.PathLike) -> str:
         raise DataError(path, "file not found") from None
     except UnicodeDecodeError:
         raise DataError(path, "not a text file (invalid UTF-8)") from None
+    except OSError as exc:
+        raise DataError(path, f"cannot read file ({exc.strerror or exc})") from None
+
+
+def read_bytes(path: str | os.PathLike, *, kind: str) -> bytes:
+    """The bytes of ``path``; ``kind`` names what was expected (e.g. "an image file")."""
+    path = Path(path)
+    try:
+        return path.read_bytes()
+    except FileNotFoundError:
+        raise DataError(path, "file not found") from None
+    except IsADirectoryError:
+        raise DataError(path, f"is a folder, expected {kind}") from None
     except OSError as exc:
         raise DataError(path, f"cannot read file ({exc.strerror or exc})") from None

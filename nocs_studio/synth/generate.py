@@ -60,6 +60,26 @@ def parse_shard(text: str) -> tuple[int, int]:
     return index, count
 
 
+def run_jobs(job, tasks: list[tuple], *, workers: int, bar) -> tuple[int, int]:
+    """Run ``job(*task)`` -> (written, skipped) for every task, in this process or in ``workers``
+    spawned processes, advancing the progress ``bar``; returns the totals."""
+    written = skipped = 0
+
+    def add(result: tuple[int, int]) -> None:
+        nonlocal written, skipped
+        written, skipped = written + result[0], skipped + result[1]
+        bar.update(sum(result))
+
+    if workers == 1:
+        for task in tasks:
+            add(job(*task))
+    else:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            for future in as_completed([pool.submit(job, *task) for task in tasks]):
+                add(future.result())
+    return written, skipped
+
+
 def check_run_options(*, split: str, count: int, workers: int, shard: tuple[int, int]) -> None:
     """The options every generation run shares (datasets and sequences); ``NocsError`` if bad."""
     if split not in SPLITS:
@@ -238,19 +258,8 @@ def generate_dataset(
     total = sum(min(FRAMES_PER_FOLDER, count - f * FRAMES_PER_FOLDER) for f in folders)
     args = [(str(out), split, f, count, seed, context, scale, recipe) for f in folders]
     start = time.perf_counter()
-    written = skipped = 0
     from tqdm import tqdm
 
     with tqdm(total=total, unit="frame", disable=not progress, desc=f"generate {split}") as bar:
-        if workers == 1:
-            results = (generate_folder(*a) for a in args)
-            for w, s in results:
-                written, skipped = written + w, skipped + s
-                bar.update(w + s)
-        else:
-            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-                for future in as_completed([pool.submit(generate_folder, *a) for a in args]):
-                    w, s = future.result()
-                    written, skipped = written + w, skipped + s
-                    bar.update(w + s)
+        written, skipped = run_jobs(generate_folder, args, workers=workers, bar=bar)
     return GenerateSummary(written, skipped, time.perf_counter() - start)

@@ -29,10 +29,8 @@ from __future__ import annotations
 
 import json
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from functools import lru_cache
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +46,7 @@ from ..io.meta import MetaLine
 from ..io.nocs_files import write_color, write_coord, write_depth, write_mask, write_meta
 from ..io.obj_models import write_real_extents
 from .background import Background
-from .generate import GenerateSummary, _check_or_write_settings, check_run_options
+from .generate import GenerateSummary, _check_or_write_settings, check_run_options, run_jobs
 from .materials import Material, sample_material
 from .placement import SupportPlane, detect_support_plane, place_on_plane
 from .render import SceneObject, render
@@ -464,23 +462,12 @@ def generate_sequences(
     tasks = [(str(out), split, seed, k, settings, tuple(range(s, min(s + chunk, settings.frames))))
              for k in scenes for s in range(0, settings.frames, chunk)]
     start = time.perf_counter()
-    written = skipped = 0
     from tqdm import tqdm
 
     for k in scenes:
         _write_scene_files(str(out), split, seed, k, settings)
     with tqdm(total=len(scenes) * settings.frames, unit="frame", disable=not progress, desc=f"sequences {split}") as bar:
-        if workers == 1:
-            for task in tasks:
-                w, s = _render_frames(*task)
-                written, skipped = written + w, skipped + s
-                bar.update(w + s)
-        else:
-            with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-                for future in as_completed([pool.submit(_render_frames, *task) for task in tasks]):
-                    w, s = future.result()
-                    written, skipped = written + w, skipped + s
-                    bar.update(w + s)
+        written, skipped = run_jobs(_render_frames, tasks, workers=workers, bar=bar)
     return GenerateSummary(written, skipped, time.perf_counter() - start)
 
 
