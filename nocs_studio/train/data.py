@@ -80,6 +80,17 @@ def frame_target(frame: Frame, *, use_nocs: bool, rng: np.random.Generator | Non
     return image_tensor(rgb, depth, input_channels=input_channels), target
 
 
+def open_source(spec: SourceSpec):
+    """The frames of one source: a NOCS-layout dataset, or (a ``.json`` path) COCO annotations."""
+    if str(spec.path).lower().endswith(".json"):
+        from ..io.coco import open_coco_dataset
+
+        return open_coco_dataset(spec.path)
+    from ..io.dataset import open_nocs_dataset
+
+    return open_nocs_dataset(spec.path)
+
+
 class MixedSources(torch.utils.data.Dataset):
     """Training samples by global index (any non-negative int) over the configured sources.
 
@@ -90,14 +101,12 @@ class MixedSources(torch.utils.data.Dataset):
     """
 
     def __init__(self, config: TrainConfig, *, input_channels: int = 3, augment: bool = True):
-        from ..io.dataset import open_nocs_dataset
-
         if not config.sources:
             raise NocsError("no training data: give at least one source (--camera / --real / --coco)")
         self.config = config
         self.input_channels = input_channels
         self.augment = augment
-        self.datasets = [open_nocs_dataset(spec.path) for spec in config.sources]
+        self.datasets = [open_source(spec) for spec in config.sources]
         self.weights = source_weights(config.sources, [len(d) for d in self.datasets])
         self._cumulative = np.cumsum(self.weights)
 
