@@ -1,4 +1,4 @@
-"""``nocs-studio annotate``: the engine side of the annotation command (the viewer's UI mode comes later)."""
+"""``nocs-studio annotate``: the engine side of the annotation command (`--serve` starts the viewer's annotation mode)."""
 
 from __future__ import annotations
 
@@ -51,6 +51,11 @@ def run_annotate_command(args: argparse.Namespace) -> int:
             raise NocsError(f"--click FRAME U V CLASS: FRAME is an integer and U V are numbers ({error})") from None
     with AnnotationSession.open(args.sequence, project_dir=args.project, track=args.track,
                                 progress=_progress_bar("reconstruct")) as session:
+        for index, problem in sorted(session.depth_problems.items()):
+            print(f"warning: frame {index} has no depth ({problem}): not fused; exported with empty depth",
+                  file=sys.stderr)
+        if session.store.recovered is not None:
+            print(f"warning: {session.store.root}: {session.store.recovered}; rebuilt from the journal", file=sys.stderr)
         if click is not None:
             frame, u, v, class_id = click
             if not 0 <= frame < len(session.sequence):
@@ -63,6 +68,14 @@ def run_annotate_command(args: argparse.Namespace) -> int:
             for warning in result.warnings if result is not None else ():
                 print(f"warning: {warning}", file=sys.stderr)
             print(f"added {object_id}: fitness {result.fitness:.2f}, rms {1000 * result.rmse_m:.1f} mm", file=sys.stderr)
+        if getattr(args, "review", False):
+            from .quality import review_frames
+
+            report = review_frames(session, progress=_progress_bar("review"))
+            for frame in report.frames:
+                if frame.flags:
+                    print(f"flagged frame {frame.index} ({frame.frame_id}): {', '.join(frame.flags)}", file=sys.stderr)
+            print(f"reviewed {len(report.frames)} frames: {len(report.flagged)} flagged", file=sys.stderr)
         print(json.dumps(session.summary(), indent=1))
         if args.export:
             summary = session.export(args.export, split=args.split, bop=args.bop, progress=_progress_bar("export"))

@@ -15,6 +15,8 @@ canonical convention).
 
 from __future__ import annotations
 
+import functools
+
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -144,11 +146,17 @@ def load_scan(path: str | os.PathLike, *, class_id: int, expected_size_m: np.nda
     return ObjectModel(shape, np.ptp(vertices, axis=0), str(path), tuple(warnings))
 
 
-def category_template(class_id: int, size_m: np.ndarray) -> ObjectModel:
-    """The class's procedural template stretched to a box of ``size_m`` (3,) metric extents."""
+@functools.lru_cache(maxsize=None)
+def _template_shape(class_id: int):
+    """The class's template instance (building it takes seconds; it is the same every time)."""
     from nocs_studio.synth.shapes import make_shape, nth_instance_id
 
-    base = make_shape(class_id, nth_instance_id("train", TEMPLATE_INSTANCE))
+    return make_shape(class_id, nth_instance_id("train", TEMPLATE_INSTANCE))
+
+
+def category_template(class_id: int, size_m: np.ndarray) -> ObjectModel:
+    """The class's procedural template stretched to a box of ``size_m`` (3,) metric extents."""
+    base = _template_shape(int(class_id))
     size_m = np.asarray(size_m, dtype=np.float64)
     vertices = np.asarray(base.mesh.vertices) / np.asarray(base.extents) * size_m
     shape = _shape_from_metric(vertices, np.asarray(base.mesh.faces), class_id=class_id,

@@ -3,21 +3,29 @@
 What ``nocs-studio annotate`` runs and what the viewer's annotation mode will call: open a
 sequence and its project (reconstructing once; later sessions reuse the project's saved
 trajectory, so the labels keep their world frame), add an object from a click (box
-initialisation, then ICP of its scan or the class template), re-refine one, export.
+initialisation, then ICP of its scan or the class template), add the objects the model finds on a
+keyframe (``add_objects_from_model``), re-refine one, review (``annotate.quality.review_frames``), export.
+
+A frame whose depth PNG is missing or unreadable does not stop the session: it is loaded with no
+depth (all zero, the format's "no measurement") and listed in ``frames_without_depth``; tracking and
+fusion skip it (``annotate.tracking``), its labels still render from its camera pose (nothing
+occludes them), the review flags it ``missing_depth``, and the export keeps it, numbered as in the
+sequence, with an all-zero depth PNG (the network trains on colour; a pose evaluation finds no
+depth there and fits nothing).
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from nocs_studio.categories import class_name
-from nocs_studio.errors import NocsError
-from nocs_studio.frames import Sequence
+from nocs_studio.errors import DataError, NocsError
+from nocs_studio.frames import Frame, Sequence
 
 from .init_objects import click_to_world, init_box_from_click
 from .object_model import load_scan
@@ -33,6 +41,54 @@ def default_project_dir(sequence_path: str | os.PathLike) -> Path:
     return path.parent / f"{path.name}_annotation"
 
 
+def _tolerating_missing_depth(path: str | os.PathLike, *, gts_dir=None) -> tuple[Sequence, dict[int, str]]:
+    """The sequence at ``path``, whose frames load with no depth where their depth file is missing or unreadable.
+
+    Returns:
+        ``(sequence, problems)``: ``problems`` fills in as frames load (index -> the reader's error line).
+    """
+    from nocs_studio.io.dataset import open_nocs_dataset, open_nocs_sequence
+    from nocs_studio.io.nocs_files import read_color
+
+    sequence = open_nocs_sequence(path, gts_dir=gts_dir)
+    dataset = open_nocs_dataset(path, gts_dir=gts_dir)  # one folder (checked above): its indices are the sequence's
+    problems: dict[int, str] = {}
+
+    def load(index: int) -> Frame:
+        depth_file = dataset.scene_depth_file(index)
+        try:
+            return dataset.load_frame(index)
+        except DataError as error:
+            if Path(error.path) != depth_file:
+                raise
+            problems[index] = str(error)
+        rgb = read_color(dataset.files(index).color)
+        height, width = rgb.shape[:2]
+        # the labels' masks stay readable without depth, but a frame without depth is shown and
+        # exported from the labels made here, so its GT (a viewing aid only) is left out
+        return Frame(rgb=rgb, depth_m=np.zeros((height, width), np.float32),
+                     intrinsics=dataset.intrinsics_for_image(index, width, height),
+                     frame_id=dataset.frame_ids[index], gt=None)
+
+    return Sequence(list(sequence.frame_ids), load, camera_to_world=sequence.camera_to_world), problems
+
+
+def _with_saved_quality(result: Reconstruction, saved) -> Reconstruction:
+    """The reconstruction fused with a saved trajectory, with the tracking's quality and source as saved.
+
+    Fusing with known poses marks every frame tracked; a frame whose pose the tracker only predicted
+    (no depth, tracking lost) must stay marked as such for the review.
+    """
+    from dataclasses import replace
+
+    from .tracking import TrackingQuality
+
+    known = {w.partition(":")[0] for w in saved.warnings}
+    extra = tuple(w for w in result.quality.warnings if w.partition(":")[0] not in known)
+    quality = TrackingQuality(saved.fitness, result.quality.inlier_rmse, saved.tracked, saved.warnings + extra)
+    return replace(result, quality=quality, pose_source=saved.pose_source)
+
+
 @dataclass
 class AnnotationSession:
     """An open sequence with its label store and reconstruction.
@@ -42,12 +98,19 @@ class AnnotationSession:
         store: the project's labels.
         reconstruction: the fused scene, trajectory and support plane.
         project_dir: the project folder.
+        depth_problems: frame index -> why its depth could not be read (the frame has no depth).
     """
 
     sequence: Sequence
     store: LabelStore
     reconstruction: Reconstruction
     project_dir: Path
+    depth_problems: dict[int, str] = field(default_factory=dict)
+
+    @property
+    def frames_without_depth(self) -> tuple[int, ...]:
+        """Indices of the frames whose depth file is missing or unreadable (loaded with no depth)."""
+        return tuple(sorted(self.depth_problems))
 
     @classmethod
     def open(
@@ -71,16 +134,14 @@ class AnnotationSession:
         Raises:
             DataError: unreadable sequence or project files (naming the file).
         """
-        from nocs_studio.io.dataset import open_nocs_sequence
-
-        sequence = open_nocs_sequence(sequence_path, gts_dir=gts_dir)
+        sequence, depth_problems = _tolerating_missing_depth(sequence_path, gts_dir=gts_dir)
         project = Path(project_dir) if project_dir is not None else default_project_dir(sequence_path)
         store = LabelStore.open(project, sequence=Path(sequence_path).resolve())
         try:
             saved = load_trajectory(project)
             if saved is not None:
                 sequence = with_saved_trajectory(sequence, saved, path=project / TRAJECTORY_FILE)
-                result = reconstruct(sequence, progress=progress)
+                result = _with_saved_quality(reconstruct(sequence, progress=progress), saved)
             else:
                 result = reconstruct(sequence, use_sequence_poses=not track, progress=progress)
                 save_trajectory(project, sequence, result)
@@ -88,7 +149,7 @@ class AnnotationSession:
         except BaseException:
             store.close()
             raise
-        return cls(sequence, store, result, project)
+        return cls(sequence, store, result, project, depth_problems)
 
     def close(self) -> None:
         """Close the label store (final snapshot)."""
@@ -148,6 +209,48 @@ class AnnotationSession:
                                           status="refined" if refine else "draft")
         return object_id, result
 
+    def add_objects_from_model(
+        self,
+        predictor,
+        frame_index: int,
+        *,
+        min_score: float = 0.5,
+        refine: bool = False,
+    ) -> list[str]:
+        """Add the objects the predictor finds on a keyframe (``init_from_model.propose_objects``); saved at once.
+
+        Proposals that duplicate an object already labelled are skipped. Each new object is one
+        edit (an undo removes the last one added).
+
+        Args:
+            predictor: a ``nocs_studio.pipeline.Predictor`` (or anything with its ``predict``).
+            frame_index: the keyframe.
+            min_score: detections scoring lower are ignored.
+            refine: run ICP of the class template on each (status ``refined``); else the boxes
+                stay as proposed, status ``draft``.
+
+        Returns:
+            The new objects' ids, in descending score order.
+        """
+        from .init_from_model import propose_objects
+
+        proposals = propose_objects(predictor, self.sequence, self.reconstruction, frame_index, min_score=min_score,
+                                    existing=self.store.labels)
+        added = []
+        for proposal in proposals:
+            pose, size, status = proposal.world_pose, proposal.size_m, "draft"
+            if refine:
+                try:
+                    result = refine_object(self.reconstruction.measured_points, world_pose=pose, size_m=size,
+                                           class_id=proposal.class_id, plane=self.reconstruction.plane)
+                except ValueError:  # too few scene points in the box: keep the proposal as it is
+                    result = None
+                if result is not None:
+                    pose, size, status = result.world_pose, result.size_m, "refined"
+            added.append(self.store.add_object(class_id=proposal.class_id, world_pose=pose, size_m=size,
+                                               status=status))
+        return added
+
     def refine(self, object_id: str) -> Refinement:
         """Refine an object from its current pose and size (its scan or the template); saved at once."""
         from .propagate import object_model
@@ -181,7 +284,8 @@ class AnnotationSession:
             "frames": len(self.sequence),
             "pose_source": rec.pose_source,
             "tracked_frames": int(np.count_nonzero(rec.quality.tracked)),
-            "warnings": list(rec.warnings),
+            "warnings": list(rec.warnings) + [f"no depth: {problem}" for _, problem in sorted(self.depth_problems.items())],
+            "frames_without_depth": list(self.frames_without_depth),
             "support_plane": None if rec.plane is None else {"normal": np.round(rec.plane.normal, 4).tolist(),
                                                               "rms_mm": round(1000 * rec.plane.rms_m, 2)},
             "objects": [{"id": o.object_id, "class": class_name(o.class_id), "name": o.instance_name,

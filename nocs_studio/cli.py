@@ -87,17 +87,54 @@ def _generate_sequences(args: argparse.Namespace, shard: tuple[int, int]) -> int
     return 0
 
 
-def _cmd_view(args: argparse.Namespace) -> int:
+def _import_run_viewer():
     try:
-        from viewer.serve import run_viewer  # viser loads only for this command
+        from viewer.serve import run_viewer  # viser loads only for the commands that serve
     except ModuleNotFoundError as exc:
         if exc.name not in ("viewer", "viser"):
             raise
         raise NocsError(f"the viewer is not installed ({exc.name} is missing): pip install -e . "
                         "in the project (with viser)") from None
+    return run_viewer
 
-    run_viewer(args.path, results_dir=args.results, model=args.model, device=args.device, gts_dir=args.gts,
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    run_viewer = _import_run_viewer()
+    if args.no_model and args.model is not None:
+        raise NocsError("give --model or --no-model, not both")
+    model = args.model
+    if model is None and args.results is None and not args.no_model:
+        from .pipeline import default_checkpoint
+
+        model = default_checkpoint()  # the shipped checkpoint, when the package has one
+        if model is not None:
+            print(f"model: {model} (the shipped checkpoint; --no-model to show the data only)", file=sys.stderr)
+    run_viewer(args.path, results_dir=args.results, model=model, device=args.device, gts_dir=args.gts,
                host=args.host, port=args.port)
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .errors import DataError
+    from .pipeline import SHIPPED_CHECKPOINT, default_checkpoint
+
+    run_viewer = _import_run_viewer()  # before the build: a missing viewer should not cost a minute first
+    if args.model is not None:
+        model = Path(args.model)
+        if not model.is_file():
+            raise DataError(model, "checkpoint not found" if not model.exists() else "is not a file")
+    else:
+        model = default_checkpoint()
+        if model is None:
+            raise NocsError(f"no model checkpoint: the shipped one ({SHIPPED_CHECKPOINT}) is not installed; "
+                            "give one with --model CKPT")
+    from .demo import demo_sequence
+
+    folder = demo_sequence(args.cache, frames=args.frames, progress=True)  # built once, then cached
+    print(f"demo sequence: {folder}\nmodel: {model}", file=sys.stderr)
+    run_viewer(folder, model=model, device=args.device, host=args.host, port=args.port)
     return 0
 
 
@@ -150,6 +187,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _cmd_annotate(args: argparse.Namespace) -> int:
+    if getattr(args, "serve", False):
+        from viewer.annotation_serve import run_annotate_serve  # viser loads only for the browser UI
+
+        return run_annotate_serve(args)
     from annotate.cli_command import run_annotate_command  # the engine (open3d) loads only for this command
 
     return run_annotate_command(args)
@@ -252,12 +293,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("path", metavar="PATH", help="dataset, split, scene folder or RGB-D folder")
     p.add_argument("--results", metavar="DIR", help="folder of results_*.pkl to show as detections")
     p.add_argument("--model", metavar="CKPT", help="checkpoint to run on the frames (in the background, cached "
-                   "per frame); the UI offers the checkpoints next to it and in a models/ folder there")
-    p.add_argument("--device", default="auto", help="with --model: torch device (default auto: CUDA when available)")
+                   "per frame; default: the shipped checkpoint, when installed and no --results is given); "
+                   "the UI offers the checkpoints next to it and in a models/ folder there")
+    p.add_argument("--no-model", action="store_true", help="do not run the shipped checkpoint: data and GT only")
+    p.add_argument("--device", default="auto", help="with a model: torch device (default auto: CUDA when available)")
     p.add_argument("--gts", metavar="DIR", help="gts folder of GT pickles (poses of the GT boxes)")
     p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8080, help="port (default 8080)")
     p.set_defaults(func=_cmd_view)
+
+    p = sub.add_parser(
+        "demo",
+        help="open the viewer on a generated demo sequence with the shipped model (works offline)",
+        description="Build a small tabletop RGB-D sequence with the CAMERA engine (once: it is cached), run the "
+        "shipped checkpoint (or --model) on it in the background and serve the viewer; prints the URL.",
+    )
+    p.add_argument("--model", metavar="CKPT", help="checkpoint to run (default: the shipped nocs_cpu.pt)")
+    p.add_argument("--cache", metavar="DIR", help="cache folder (default: $NOCS_STUDIO_CACHE, else "
+                   "$XDG_CACHE_HOME/nocs-studio, else ~/.cache/nocs-studio)")
+    from .demo import DEMO_FRAMES  # constants only: nothing heavy
+
+    p.add_argument("--frames", type=int, default=DEMO_FRAMES, metavar="N",
+                   help=f"frames in the demo sequence, 2..300 (default {DEMO_FRAMES})")
+    p.add_argument("--device", default="auto", help="torch device (default auto: CUDA when available)")
+    p.add_argument("--host", default="127.0.0.1", help="interface to bind (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=int, default=8080, help="port (default 8080)")
+    p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser(
         "predict",
@@ -295,7 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--camera", action="append", metavar="PATH", help="CAMERA-style data (repeatable)")
     p.add_argument("--real", action="append", metavar="PATH", help="REAL data (repeatable)")
     p.add_argument("--coco", action="append", metavar="PATH",
-                   help="masks-only data in the NOCS layout: no NOCS loss (COCO-style; repeatable)")
+                   help="masks-only data, no NOCS loss (repeatable): a COCO instances .json (images beside it or "
+                   "in COCO's ROOT/SPLIT layout; bottle, bowl, cup->mug, laptop) or a NOCS-layout folder")
     p.add_argument("--val", metavar="PATH", help="validation data with GT poses (mAP logged every --val-every steps)")
     p.add_argument("--val-every", type=int, help="steps between validations")
     p.add_argument("--val-frames", type=int, help="validation frames")
@@ -314,7 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "annotate",
-        help="annotation engine: reconstruct a sequence, add objects by clicks, export labels (no UI yet)",
+        help="annotate a sequence: reconstruct, add objects by clicks, export labels (--serve: in the browser)",
         description="Open an RGB-D sequence (REAL275 layout) and its annotation project: reconstruct it once "
         "(the project keeps the trajectory), optionally add an object from a click (box, then ICP of its scan "
         "or the class template), print the project state as JSON, and optionally export the labels in the "
@@ -327,9 +389,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="add the object under pixel (U, V) of frame index FRAME; CLASS: a name or id")
     p.add_argument("--mesh", metavar="FILE", help="with --click: the object's scan (metres; mm / cm are detected)")
     p.add_argument("--name", default="", help="with --click: the instance name")
+    p.add_argument("--review", action="store_true",
+                   help="measure the labels against every frame's depth and store the quality flags")
     p.add_argument("--export", metavar="DIR", help="export the labels in the REAL275 layout to DIR (replaced whole)")
     p.add_argument("--bop", action="store_true", help="with --export: also write BOP scene_gt/scene_camera/masks")
     p.add_argument("--split", default="test", help="with --export: the REAL split name (default test)")
+    p.add_argument("--serve", action="store_true", help="annotate in the browser (the viewer's annotation mode)")
+    p.add_argument("--host", default="127.0.0.1", help="with --serve: interface to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8080, help="with --serve: port (default 8080)")
+    p.add_argument("--model", metavar="CKPT", help="with --serve: checkpoint for 'Propose from model' and retraining")
     p.set_defaults(func=_cmd_annotate)
 
     p = sub.add_parser(
