@@ -18,6 +18,9 @@ Public names are re-exported here; the implementation lives in small modules:
 - ``propagate``: the labels' world poses into every frame (per-frame overrides included);
 - ``export``: the REAL275 layout (and BOP), written whole or not at all;
 - ``session``: a sequence, its project and reconstruction, and the engine's actions (the CLI's and UI's);
+- ``init_from_model``: the predictor's detections on a keyframe as proposed objects in the world;
+- ``quality``: per-frame review measures (depth residual, mask vs depth segment, reprojection) and flags;
+- ``retrain``: ``RetrainJob``, fine-tuning a checkpoint on exported labels in the background;
 - ``sequence_eval``: the engine's accuracy on a generated sequence, end to end;
 - ``sim_scan``: a synthetic tabletop scan with known poses and boxes, for tests and benchmarks;
 - ``sim_eval``: the engine's accuracy on such a scan (ATE, clicked boxes).
@@ -28,13 +31,16 @@ open3d and OpenCV are imported only inside the functions that use them.
 from __future__ import annotations
 
 from .export import ExportSummary, export_real275
+from .init_from_model import ObjectProposal, propose_objects
 from .init_objects import BoxInit, InitError, click_to_world, init_box_from_click
 from .labels import FRAME_STATUSES, OBJECT_STATUSES, SCHEMA_VERSION, LabelEditError, Labels, ObjectLabel
 from .object_model import ObjectModel, category_template, load_scan
 from .propagate import label_objects, propagate
+from .quality import QualityThresholds, ReviewReport, measure_frames, review_frames
 from .reconstruct import Reconstruction, reconstruct
 from .refine import RefineSettings, Refinement, refine_object
 from .render_labels import LabelObject, LabelRenderer, RenderedLabels
+from .retrain import RetrainJob, RetrainProgress
 from .session import AnnotationSession
 from .store import LabelStore
 from .support_plane import SupportPlane, find_support_plane
@@ -73,4 +79,12 @@ __all__ = [
     "find_support_plane",
     "init_box_from_click",
     "reconstruct",
+    "ObjectProposal",
+    "propose_objects",
+    "QualityThresholds",
+    "ReviewReport",
+    "measure_frames",
+    "review_frames",
+    "RetrainJob",
+    "RetrainProgress",
 ]
