@@ -32,7 +32,8 @@ def test_step_and_slider_change_the_frame(page, viewer_app):
     before = np.array(viewer_app.scene._points.points)
     page.get_by_role("button", name="Next").click()
     assert _wait(lambda: viewer_app.current.index == 1)
-    assert not np.array_equal(before, viewer_app.scene._points.points)
+    # the index is set before the scene is redrawn: wait for the new points too
+    assert _wait(lambda: not np.array_equal(before, viewer_app.scene._points.points))
     page.get_by_text("scene_1/0001").first.wait_for(timeout=10_000)
     # The slider itself, by keyboard: one step right.
     page.get_by_role("slider").first.focus()
