@@ -382,3 +382,141 @@ def test_the_retrain_panel_shows_progress_and_lists_the_new_checkpoint(app, tmp_
     panel._choose(str(panel.model.value))
     assert app.checkpoint == job.checkpoint
     app.checkpoint = before
+
+
+# -- review ------------------------------------------------------------------------------------------
+
+
+@pytest.fixture
+def labelled_app(tiny_sequence, tmp_path):
+    """An app whose objects are the sequence's true objects with their scans (correct labels in every frame)."""
+    from viewer.annotation_app import AnnotationApp
+
+    folder = tiny_sequence / "real" / "test" / "scene_1"
+    session = AnnotationSession.open(folder, project_dir=tmp_path / "project", gts_dir=tiny_sequence / "gts")
+    scans = tiny_sequence / "obj_models" / "real_test"
+    for truth in truth_objects(list(session.sequence), session.sequence.camera_to_world):
+        session.store.add_object(class_id=truth.class_id, world_pose=truth.world_pose, size_m=truth.size_m,
+                                 instance_name=truth.model_id, mesh_path=str(scans / f"{truth.model_id}.obj"),
+                                 handle_visible=truth.handle_visible)
+    app = AnnotationApp(session, port=0, poll_s=0)
+    yield app
+    app.stop()
+
+
+def _reviewed(app):
+    thread = app.start_review()
+    assert thread is not None
+    thread.join(120)
+    assert not thread.is_alive()
+    return app.last_review
+
+
+def test_review_all_frames_of_correct_labels_flags_nothing_and_shows_the_numbers(labelled_app):
+    app = labelled_app
+    version = app.store.version
+    report = _reviewed(app)
+    assert len(report.frames) == len(app.session.sequence) and report.flagged == ()
+    assert report.edits == 0 and app.store.version == version  # nothing to write
+    panel = app.review
+    assert "8 frames" in panel.review_result.content and "no frame flagged" in panel.review_result.content
+    assert not panel.review_progress.visible and not panel.review_all.disabled
+    assert panel.review_progress.value == pytest.approx(100.0)
+    # the shown frame's numbers are the review's (kept: showing the frame again measures nothing)
+    shown = report.frames[app.frame_index]
+    assert app.frame_quality() is shown
+    judged = [q for q in shown.objects if np.isfinite(q.depth_residual_mm)]
+    assert judged and all(q.depth_residual_mm < 2.0 and q.mask_iou > 0.75 for q in judged)
+    for q in judged:
+        assert f"{q.object_id} " in panel.quality.content
+        assert f"residual {q.depth_residual_mm:.1f} mm, mask IoU {q.mask_iou:.2f}" in panel.quality.content
+    assert "no flag" in panel.quality.content
+    assert app.jump_to_flagged(1) is None and app.jump_to_flagged(-1) is None
+    assert "no frame has a flag" in app.message and app.frame_index == 0
+
+
+def test_a_2cm_override_is_measured_at_once_flagged_by_the_review_and_found_by_next_flagged(labelled_app):
+    app = labelled_app
+    key = 3
+    oid = next(iter(app.store.labels.objects))
+    app.show_frame(key)
+    app.select(oid)
+    before = next(q for q in app.frame_quality().objects if q.object_id == oid)
+    assert before.depth_residual_mm < 2.0 and before.flags == ()
+    moved = app.store.labels.objects[oid].world_pose.copy()
+    moved[:3, 3] += app.session.reconstruction.camera_to_world[key][:3, 0] * 0.02  # 2 cm along the image's x
+    app.objects.frame_only.value = True
+    try:
+        app.move_gizmo(moved, final=True)  # the gizmo's drag ends: an override in this frame only
+    finally:
+        app.objects.frame_only.value = False
+    # the shown frame's numbers follow the edit without a review
+    after = next(q for q in app.frame_quality().objects if q.object_id == oid)
+    assert after.depth_residual_mm > 5.0 and "depth_residual" in after.flags
+    line = next(x for x in app.review.quality.content.splitlines() if x.startswith(f"- {oid} "))
+    assert f"residual {after.depth_residual_mm:.1f} mm" in line and "depth_residual" in line
+    assert "flags: " not in app.review.where.content  # not stored until a review
+    assert app.jump_to_flagged(1) is None
+    # the review flags that frame (and only it), and the flagged-frame buttons find it from either side
+    app.show_frame(0)
+    report = _reviewed(app)
+    assert report.flagged == (key,) and report.edits == 1
+    summary = app.review.review_result.content
+    assert "**1 flagged**" in summary and "depth_residual 1" in summary
+    assert "depth_residual" in app.store.labels.frames[app.session.sequence.frame_ids[key]]["flags"]
+    assert app.jump_to_flagged(1) == key and app.frame_index == key and int(app.review.frame.value) == key
+    assert "depth_residual" in app.review.where.content
+    assert app.jump_to_flagged(1) == key  # the only one: next wraps around to it
+    app.show_frame(6)
+    assert app.jump_to_flagged(-1) == key
+    app.show_frame(1)
+    assert app.jump_to_flagged(-1) == key  # backwards, wrapping past frame 0
+    # the review is one undo step: undone, no frame has a flag
+    app.undo()
+    assert app.jump_to_flagged(1) is None
+
+
+def test_the_review_runs_in_the_background_and_the_ui_stays_usable(labelled_app, monkeypatch):
+    import viewer.annotation_app as module
+
+    app, real, seen = labelled_app, module.review_frames, []
+
+    def observed_review(session, *, progress, **kwargs):
+        def observed(done, total):
+            if done == 1:  # mid-review: another callback shows a frame, and a second click is refused
+                shown = threading.Thread(target=app.show_frame, args=(6,))
+                shown.start()
+                shown.join(60)
+                seen.append((not shown.is_alive(), app.frame_index, app.review.review_all.disabled,
+                             app.review.review_progress.visible))
+                seen.append(app.start_review())
+            progress(done, total)
+        return real(session, progress=observed, **kwargs)
+
+    monkeypatch.setattr(module, "review_frames", observed_review)
+    report = _reviewed(app)
+    assert seen == [(True, 6, True, True), None]
+    assert app.message == "**error**: a review is already running"
+    assert report is not None and len(report.frames) == 8 and not app.review.review_all.disabled
+    assert app.review_all_frames() is not None  # the lock was released: the synchronous form runs too
+
+
+def test_the_review_texts_show_the_numbers_and_count_frames_per_flag():
+    from annotate.quality import FrameQuality, ObjectQuality, ReviewReport
+    from viewer.annotation_panels import quality_text, review_summary
+
+    nan = float("nan")
+    bad = ObjectQuality("obj-1", 400, 0.25, 1.0, 12.34, 0.612, 3.21, ("depth_residual", "mask_edges"))
+    small = ObjectQuality("obj-2", 12, 0.0, nan, nan, nan, nan, ())
+    frame = FrameQuality(3, "0003", 0.9, False, (bad, small), ("depth_residual", "mask_edges", "untracked"))
+    text = quality_text(frame, {"obj-1": "obj-1 mug"})
+    assert "depth on 90% of pixels, camera pose predicted" in text
+    assert "flags **depth_residual, mask_edges, untracked**" in text
+    assert ("- obj-1 mug: residual 12.3 mm, mask IoU 0.61, reprojection 3.2 px, 25% hidden: "
+            "**depth_residual, mask_edges**") in text
+    assert "- obj-2: not judged (12 px, depth on 0%): ok" in text
+    clean = FrameQuality(0, "0000", 1.0, True, (), ())
+    report = ReviewReport((clean, frame, FrameQuality(5, "0005", 0.0, True, (), ("missing_depth", "untracked"))), 1)
+    assert review_summary(report) == ("Reviewed 3 frames: **2 flagged** (untracked 2, depth_residual 1, mask_edges 1, "
+                                      "missing_depth 1) (Undo removes the flags).")
+    assert review_summary(ReviewReport((clean,), 0)) == "Reviewed 1 frame: **no frame flagged**."

@@ -10,6 +10,12 @@ shown frame along the click's ray is the pixel given to ``AnnotationSession.add_
 from the model (when a checkpoint was given and the engine has ``add_objects_from_model``), or by
 hand (the gizmo, the box inputs). A box edit or gizmo drag with ``This frame only`` on overrides
 the pose in the shown frame only.
+
+Review: the Review panel shows the shown frame's quality (``annotate.quality.measure_frames``: depth
+residual, mask IoU, reprojection error and flags per object), measured again whenever what it
+depends on (poses, overrides, sizes, meshes) changed, so the numbers follow the edits.
+``Review all frames`` runs ``annotate.quality.review_frames`` in a background thread (the flags go
+into the project as one edit); ``Next`` / ``Previous flagged frame`` jump to the frames with flags.
 """
 
 from __future__ import annotations
@@ -21,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from annotate.labels import ObjectLabel
+from annotate.labels import Labels, ObjectLabel
+from annotate.quality import FrameQuality, QualityThresholds, ReviewReport, measure_frames, review_frames
 from annotate.session import AnnotationSession
 from annotate.support_plane import view_target
 from nocs_studio.categories import CLASS_NAMES, class_name
@@ -29,7 +36,15 @@ from nocs_studio.errors import NocsError
 
 from .annotation_geometry import up_vector, upright_pose, yaw_of
 from .annotation_overlays import FrameOverlay, OverlayRenderer
-from .annotation_panels import NO_OBJECT, OBJECT_CLASSES, ExportPanel, HistoryPanel, ObjectsPanel, ReviewPanel
+from .annotation_panels import (
+    NO_OBJECT,
+    OBJECT_CLASSES,
+    ExportPanel,
+    HistoryPanel,
+    ObjectsPanel,
+    ReviewPanel,
+    review_summary,
+)
 from .annotation_scene import AnnotationScene
 
 
@@ -43,6 +58,20 @@ def _reported(method):
             self.report(f"**error**: {error}")
             return None
     return wrapper
+
+
+def _measured_key(labels: Labels, frame_id: str) -> tuple:
+    """What a frame's measured quality depends on in the labels (not their flags, nor statuses but ``rejected``)."""
+    return tuple((oid, label.class_id, label.status == "rejected", label.size_m.tobytes(), label.mesh_path,
+                  label.pose_in_frame(frame_id).tobytes()) for oid, label in labels.objects.items())
+
+
+def _flagged_frame_ids(labels: Labels) -> set[str]:
+    """The frames with any flag in the project: on the frame's state or on an object's entry there."""
+    flagged = {frame_id for frame_id, state in labels.frames.items() if state["flags"]}
+    for label in labels.objects.values():
+        flagged.update(frame_id for frame_id, entry in label.frames.items() if entry.flags)
+    return flagged
 
 
 class AnnotationApp:
@@ -67,6 +96,8 @@ class AnnotationApp:
         armed: whether the next 3D click adds an object.
         overlay: the shown frame's label overlay.
         message: the last message shown to the user (errors start with ``**error**``).
+        thresholds: the review's flag thresholds.
+        last_review: the latest ``Review all frames`` result, or None.
     """
 
     def __init__(
@@ -101,6 +132,12 @@ class AnnotationApp:
         self._frame = None
         self._exporting = threading.Lock()
         self.last_export = None
+        self.thresholds = QualityThresholds()
+        self.last_review: ReviewReport | None = None
+        self._reviewing = threading.Lock()
+        self._review_thread: threading.Thread | None = None
+        # frame index -> (what the measurement depended on, the measurement): scrubbing back is free
+        self._measured: dict[int, tuple[tuple, FrameQuality]] = {}
         rec = session.reconstruction
         self.up = up_vector(None if rec.plane is None else rec.plane.normal, rec.camera_to_world)
         self._overlays = OverlayRenderer(base_dir=session.project_dir)
@@ -145,6 +182,9 @@ class AnnotationApp:
         r.step.on_click(lambda event: self.show_frame((self.frame_index + (-1 if event.target.value == "Prev" else 1))
                                                       % len(self.session.sequence)))
         r.status.on_update(lambda _e: self.set_frame_status(str(r.status.value)))
+        r.review_all.on_click(lambda _e: self.start_review())
+        r.next_flagged.on_click(lambda _e: self.jump_to_flagged(1))
+        r.prev_flagged.on_click(lambda _e: self.jump_to_flagged(-1))
         h.undo.on_click(lambda _e: self.undo())
         h.redo.on_click(lambda _e: self.redo())
         e.export.on_click(lambda _e: self.export(str(e.folder.value)))
@@ -449,6 +489,116 @@ class AnnotationApp:
             panel.export.disabled = False
             self._exporting.release()
 
+    # -- review -------------------------------------------------------------------------------------
+
+    def frame_quality(self, index: int | None = None) -> FrameQuality:
+        """A frame's (default: the shown one's) quality under the current labels; measured unless already known.
+
+        Raises:
+            DataError: an object's mesh is unreadable.
+        """
+        with self._lock:
+            index = self.frame_index if index is None else int(index)
+            frame_id = self.session.sequence.frame_ids[index]
+            key = _measured_key(self.store.labels, frame_id)
+            known = self._measured.get(index)
+            if known is not None and known[0] == key:
+                return known[1]
+            quality = measure_frames(self.session, frames=[index], thresholds=self.thresholds)[0]
+            # another writer's edit can arrive while measuring: keep only what matches the labels
+            if _measured_key(self.store.labels, frame_id) == key:
+                self._measured[index] = (key, quality)
+            return quality
+
+    def _show_quality(self, labels: Labels) -> None:
+        try:
+            quality = self.frame_quality()
+        except NocsError as error:
+            self.review.quality.content = f"**error**: {error}"
+            return
+        names = {oid: f"{oid} {class_name(label.class_id)}" for oid, label in labels.objects.items()}
+        self.review.show_quality(quality, names)
+
+    @_reported
+    def review_all_frames(self) -> ReviewReport | None:
+        """Review every frame now, in this thread (what ``Review all frames`` runs in the background).
+
+        Measures the labels in every frame, stores the flags (one journaled edit: one undo step) and
+        shows the summary. The app's lock is not held while measuring, so the UI stays usable.
+        """
+        if not self._reviewing.acquire(blocking=False):
+            raise NocsError("a review is already running")
+        return self._review_holding_lock()
+
+    def start_review(self) -> threading.Thread | None:
+        """``Review all frames``: run the review in a background thread (returned; None when one is running)."""
+        if not self._reviewing.acquire(blocking=False):
+            self.report("**error**: a review is already running")
+            return None
+        thread = threading.Thread(target=self._review_in_background, name="annotation-review", daemon=True)
+        self._review_thread = thread
+        thread.start()
+        return thread
+
+    def _review_in_background(self) -> None:
+        try:
+            self._review_holding_lock()
+        except NocsError as error:
+            self.report(f"**error**: {error}")
+        except Exception as error:  # a bug: say so in the panel, and let the thread print the traceback
+            self.review.review_result.content = f"**error**: the review failed ({type(error).__name__}: {error})"
+            raise
+
+    def _review_holding_lock(self) -> ReviewReport:
+        """The review proper; the caller acquired ``_reviewing``, released here."""
+        panel = self.review
+        try:
+            panel.review_all.disabled = True
+            panel.review_progress.value, panel.review_progress.visible = 0.0, True
+            panel.review_result.content = f"reviewing {len(self.session.sequence)} frames..."
+
+            def progress(done: int, total: int) -> None:
+                panel.review_progress.value = 100.0 * done / max(1, total)
+
+            before = self.store.labels
+            try:
+                report = review_frames(self.session, thresholds=self.thresholds, write=True, progress=progress)
+            except NocsError as error:
+                panel.review_result.content = f"**error**: {error}"
+                raise
+            with self._lock:
+                after = self.store.labels
+                for quality in report.frames:
+                    key = _measured_key(before, quality.frame_id)
+                    if key == _measured_key(after, quality.frame_id):  # not edited while the review ran
+                        self._measured[quality.index] = (key, quality)
+                self.last_review = report
+                panel.review_result.content = review_summary(report)
+                self._show_quality(after)
+            return report
+        finally:
+            panel.review_progress.visible = False
+            panel.review_all.disabled = False
+            self._reviewing.release()
+
+    def jump_to_flagged(self, step: int = 1) -> int | None:
+        """Show the next (``step`` 1) or previous (-1) frame with flags in the project, wrapping around.
+
+        Returns:
+            The frame shown, or None when no frame has a flag.
+        """
+        with self._lock:
+            flagged = _flagged_frame_ids(self.store.labels)
+            ids = self.session.sequence.frame_ids
+            count = len(ids)
+            for k in range(1, count + 1):
+                index = (self.frame_index + (1 if step > 0 else -1) * k) % count
+                if ids[index] in flagged:
+                    self.show_frame(index)
+                    return index
+            self.report("no frame has a flag (run **Review all frames**)")
+            return None
+
     # -- other writers ------------------------------------------------------------------------------
 
     def poll_remote(self) -> int:
@@ -518,6 +668,7 @@ class AnnotationApp:
             flags = f", flags: {', '.join(state['flags'])}" if state["flags"] else ""
             self.review.where.content = (f"Frame {self.frame_index + 1}/{len(self.session.sequence)} "
                                          f"`{self.frame_id}`: {state['status']}{flags}")
+            self._show_quality(labels)
             self.history.set_state(can_undo=self.store.can_undo, can_redo=self.store.can_redo)
 
     def stop(self) -> None:
@@ -525,6 +676,8 @@ class AnnotationApp:
         self._stopped.set()
         if self._poller is not None:
             self._poller.join(timeout=5)
+        if self._review_thread is not None:  # a review writes its flags into the store: let it finish
+            self._review_thread.join(timeout=120)
         if self.retrain_panel is not None:
             self.retrain_panel.stop()
         self._unsubscribe()

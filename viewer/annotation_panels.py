@@ -1,7 +1,7 @@
 """The annotation mode's GUI widgets: objects (add, edit, refine, status), review, history, export.
 
-The panels only make the widgets; ``viewer.annotation_app.AnnotationApp`` wires them to the
-engine. Labels of buttons and inputs are stable (the browser tests find them by name).
+The panels only make the widgets (and the text they show); ``viewer.annotation_app.AnnotationApp``
+wires them to the engine. Labels of buttons and inputs are stable (the browser tests find them by name).
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ import numpy as np
 import viser
 
 from annotate.labels import FRAME_STATUSES, OBJECT_STATUSES
+from annotate.quality import FrameQuality, ReviewReport
 from nocs_studio.categories import CLASS_NAMES
 
 NO_OBJECT = "(none)"
@@ -61,7 +62,7 @@ class ObjectsPanel:
 
 
 class ReviewPanel:
-    """Frame scrubbing, the frame's review status and the label overlays."""
+    """Frame scrubbing, the frame's review status and quality, the automatic review and the label overlays."""
 
     def __init__(self, server: viser.ViserServer, *, frame_count: int):
         gui = server.gui
@@ -72,8 +73,59 @@ class ReviewPanel:
                                         disabled=frame_count < 2)
             self.step = gui.add_button_group("Step", ("Prev", "Next"))
             self.status = gui.add_dropdown("Frame status", FRAME_STATUSES, initial_value=FRAME_STATUSES[0])
+            self.quality = gui.add_markdown("")
+            self.review_all = gui.add_button("Review all frames", icon=viser.Icon.CHECKLIST,
+                                             hint="measure every frame's labels against its depth and flag bad "
+                                                  "frames (one edit: Undo removes the flags)")
+            self.review_progress = gui.add_progress_bar(0.0, visible=False)
+            self.review_result = gui.add_markdown("")
+            self.prev_flagged = gui.add_button("Previous flagged frame", icon=viser.Icon.PLAYER_TRACK_PREV)
+            self.next_flagged = gui.add_button("Next flagged frame", icon=viser.Icon.PLAYER_TRACK_NEXT)
             self.labels = gui.add_image(blank, label="Labels: mask outlines and boxes", format="jpeg")
             self.nocs = gui.add_image(blank, label="Labels: NOCS map", format="png")
+
+    def show_quality(self, quality: FrameQuality | None, names: dict[str, str]) -> None:
+        """Show a frame's measured numbers per object (``names``: object id -> what to call it)."""
+        self.quality.content = quality_text(quality, names)
+
+
+def quality_text(quality: FrameQuality | None, names: dict[str, str]) -> str:
+    """Markdown of a frame's measured quality: its flags, then one line per object showing in it."""
+    if quality is None:
+        return "No measurement of this frame."
+    header = (f"**Measured** (depth on {100 * quality.valid_depth:.0f}% of pixels"
+              + ("" if quality.tracked else ", camera pose predicted") + "): "
+              + (f"flags **{', '.join(quality.flags)}**" if quality.flags else "no flag"))
+    lines = []
+    if not quality.objects:
+        lines.append("- no labelled object shows in this frame")
+    for q in quality.objects:
+        name = names.get(q.object_id, q.object_id)
+        if np.isfinite(q.depth_residual_mm):
+            numbers = (f"residual {q.depth_residual_mm:.1f} mm, mask IoU {q.mask_iou:.2f}, "
+                       f"reprojection {q.reprojection_px:.1f} px")
+        else:  # too few pixels or no depth: the review does not judge it
+            numbers = f"not judged ({q.pixels} px, depth on {100 * np.nan_to_num(q.depth_coverage):.0f}%)"
+        if q.occluded_fraction > 0:
+            numbers += f", {100 * q.occluded_fraction:.0f}% hidden"
+        flags = f": **{', '.join(q.flags)}**" if q.flags else ": ok"
+        lines.append(f"- {name}: {numbers}{flags}")
+    return header + "\n\n" + "\n".join(lines)
+
+
+def review_summary(report: ReviewReport) -> str:
+    """Markdown of a review's result: how many frames are flagged, and how many frames carry each flag."""
+    total, flagged = len(report.frames), report.flagged
+    reviewed = f"Reviewed {total} frame{'' if total == 1 else 's'}"
+    if not flagged:
+        return f"{reviewed}: **no frame flagged**."
+    counts: dict[str, int] = {}
+    for frame in report.frames:
+        for flag in frame.flags:
+            counts[flag] = counts.get(flag, 0) + 1
+    by_flag = ", ".join(f"{flag} {n}" for flag, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+    undo = " (Undo removes the flags)" if report.edits else ""
+    return f"{reviewed}: **{len(flagged)} flagged** ({by_flag}){undo}."
 
 
 class HistoryPanel:
