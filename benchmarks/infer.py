@@ -4,9 +4,13 @@ The figure is the ``cpu`` preset's ``Predictor.predict`` on a 640x480 CAMERA-eng
 baseline, measured in the same run on the same frame, is the network alone (``Predictor.detect``),
 so the ratio is the cost of the fitting (and of reading the outputs back). The ``paper`` preset is
 timed for reference. Uses the shipped checkpoint when the package has one, else random weights
-(said in the JSON: random weights give ``box_detections_per_img`` garbage detections per frame,
-which makes the fitting share pessimistic). Peak memory is the process's maximum resident set size
-(after the cpu preset's runs, and again after the paper preset's).
+(said in the JSON). Random weights give ``box_detections_per_img`` (20) garbage detections per
+frame, every one running the mask and NOCS heads and a RANSAC that finds no consensus (the most
+iterations): a pessimistic figure. ``at_object_count`` times the same frame with that test-time cap
+set to the frame's number of objects, the count a trained network that finds each object once
+returns; its fits still run on garbage NOCS maps, so it is pessimistic about the fitting alone.
+Peak memory is the process's maximum resident set size (after the cpu preset's runs, and again
+after the paper preset's).
 """
 
 from __future__ import annotations
@@ -56,6 +60,33 @@ def _peak_mib() -> float:
     return round(peak / (2**20 if sys.platform == "darwin" else 1024), 1)
 
 
+def _timed_pair(predictor, rgb, depth, k, repeat: int) -> tuple[float, float]:
+    """(end to end, network alone) seconds; interleaved, each one's better median of two."""
+    e2e_runs, net_runs = [], []
+    for _ in range(2):
+        e2e_runs.append(_seconds(lambda: predictor.predict(rgb, depth, k), repeat))
+        net_runs.append(_seconds(lambda: predictor.detect([rgb], [depth]), repeat))
+    return min(e2e_runs), min(net_runs)
+
+
+def _at_object_count(predictor, frame, repeat: int) -> dict:
+    """The figure with the test-time detection cap at the frame's object count (then restored)."""
+    heads = predictor.model.roi_heads
+    count = len(frame.gt.objects()) if frame.gt is not None else 6
+    cap = heads.detections_per_img
+    heads.detections_per_img = count
+    try:
+        detections = predictor.predict(frame.rgb, frame.depth_m, frame.intrinsics)
+        e2e, network = _timed_pair(predictor, frame.rgb, frame.depth_m, frame.intrinsics, repeat)
+    finally:
+        heads.detections_per_img = cap
+    return {"frames_per_s": round(1 / e2e, 2), "ms_per_frame": round(1000 * e2e, 1),
+            "network_ms": round(1000 * network, 1), "detections_per_frame": len(detections),
+            "fit_ms_per_frame": round(1000 * sum(d.fit.time_s for d in detections), 1),
+            "meets_goal": bool(1 / e2e >= GOAL["frames_per_s"]),
+            "what": f"the figure with box_detections_per_img set to the frame's {count} objects at test time"}
+
+
 def run(*, quick: bool) -> dict:
     import torch
 
@@ -71,13 +102,11 @@ def run(*, quick: bool) -> dict:
     # other processes hits both alike.
     for threads in sorted({1, default_threads}):
         torch.set_num_threads(threads)
-        e2e_runs, net_runs = [], []
-        for _ in range(2):
-            e2e_runs.append(_seconds(lambda: cpu.predict(rgb, depth, k), repeat))
-            net_runs.append(_seconds(lambda: cpu.detect([rgb], [depth]), repeat))
-        by_threads[threads] = (min(e2e_runs), min(net_runs))
-    torch.set_num_threads(default_threads)
+        by_threads[threads] = _timed_pair(cpu, rgb, depth, k, repeat)
     best = min(by_threads, key=lambda t: by_threads[t][0])
+    torch.set_num_threads(best)
+    realistic = _at_object_count(cpu, frame, repeat) if weights.startswith("random") else None
+    torch.set_num_threads(default_threads)
     e2e, network = by_threads[best]
     fit_ms = sum(d.fit.time_s for d in detections) * 1000
     peak_cpu = _peak_mib()
@@ -86,7 +115,7 @@ def run(*, quick: bool) -> dict:
     paper_repeat = 1 if quick else 3
     paper_e2e = _seconds(lambda: paper.predict(rgb, depth, k), paper_repeat)
     paper_net = _seconds(lambda: paper.detect([rgb], [depth]), paper_repeat)
-    return {
+    result = {
         "figure": {"frames_per_s": round(1 / e2e, 2), "ms_per_frame": round(1000 * e2e, 1),
                    "what": f"cpu preset end to end (network + fitting), 640x480, {weights}, {best} torch thread(s)"},
         "baseline": {"frames_per_s": round(1 / network, 2), "ms_per_frame": round(1000 * network, 1),
@@ -107,3 +136,8 @@ def run(*, quick: bool) -> dict:
         "torch_threads_default": default_threads,
         "repeat": repeat,
     }
+    if realistic is not None:
+        result["detections_note"] = (f"random weights: {len(detections)} garbage detections per frame (the "
+                                     "box_detections_per_img cap), far more than the frame's objects")
+        result["at_object_count"] = realistic
+    return result

@@ -43,30 +43,42 @@ def fit_nocs_pose(
     rng: np.random.Generator | int | None = 0,
     handle_visible: bool = True,
     fit_options: dict | None = None,
+    offset: tuple[int, int] = (0, 0),
 ):
     """Fit one object's pose and size from its mask, NOCS map and the frame's depth.
 
+    ``mask`` and ``nocs_map`` cover the whole image, or (with ``offset``) a window of it such as a
+    detection's ``InstanceCrop``: only the window's pixels are read either way.
+
     Args:
         class_id: the object's class id.
-        mask: (H, W) bool instance mask.
-        nocs_map: (H, W, 3) NOCS values in [0, 1] (only the mask's pixels are read).
-        depth_m: (H, W) depth in metres (0 = no measurement).
+        mask: (h, w) bool instance mask on the window (the whole (H, W) image by default).
+        nocs_map: (h, w, 3) NOCS values in [0, 1] on the same window (only the mask's pixels are read).
+        depth_m: (H, W) depth in metres of the whole image (0 = no measurement).
         intrinsics: the camera of the image.
         rng: the RANSAC's random generator or seed.
         handle_visible: recorded in the pose (mugs: whether the handle is seen).
         fit_options: extra keyword options of ``fit_similarity``.
+        offset: (row, col) of the window's top-left pixel in the image.
 
     Returns:
         ``(pose or None, FitReport)``: a ``FitError`` becomes a None pose with the reason.
+        ``FitReport.inlier_pixels`` are image (row, col) either way.
+
+    Raises:
+        ValueError: the window does not lie inside the depth map, or the NOCS map's shape differs.
     """
     start = time.perf_counter()
     mask = np.asarray(mask, dtype=bool)
-    points, (rows, cols) = backproject(depth_m, intrinsics, mask)
+    nocs_map = np.asarray(nocs_map)
+    if nocs_map.shape[:2] != mask.shape:
+        raise ValueError(f"nocs_map {nocs_map.shape} does not match the mask {mask.shape}")
+    points, (rows, cols), (crop_rows, crop_cols) = _lift_window(depth_m, intrinsics, mask, offset)
     n = len(points)
     if n < MIN_FIT_POINTS:
         reason = f"only {n} mask pixels have depth (need {MIN_FIT_POINTS})"
         return None, FitReport(ok=False, reason=reason, num_points=n, time_s=time.perf_counter() - start)
-    nocs = np.clip(np.asarray(nocs_map)[rows, cols].astype(np.float64), 0.0, 1.0)
+    nocs = np.clip(nocs_map[crop_rows, crop_cols].astype(np.float64), 0.0, 1.0)
     try:
         fit = fit_similarity(nocs, points, rng=rng, **(fit_options or {}))
     except FitError as exc:
@@ -81,6 +93,30 @@ def fit_nocs_pose(
         time_s=time.perf_counter() - start,
     )
     return fit.pose(int(class_id), handle_visible=handle_visible), report
+
+
+def _lift_window(depth_m: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray, offset: tuple[int, int]):
+    """``backproject`` of the mask's pixels on a window of the depth map.
+
+    Returns ``(points, (rows, cols), (window_rows, window_cols))``: the points and their image and
+    window pixel indices. The points are computed from image coordinates exactly as
+    ``backproject(depth_m, intrinsics, full_mask)`` does, so a crop fits as the full mask would.
+    """
+    depth_m = np.asarray(depth_m)
+    row0, col0 = int(offset[0]), int(offset[1])
+    h, w = mask.shape
+    if row0 < 0 or col0 < 0 or row0 + h > depth_m.shape[0] or col0 + w > depth_m.shape[1]:
+        raise ValueError(f"a {h}x{w} mask at {(row0, col0)} does not fit the {depth_m.shape} depth map")
+    if (row0, col0, h, w) == (0, 0, *depth_m.shape):
+        points, (rows, cols) = backproject(depth_m, intrinsics, mask)
+        return points, (rows, cols), (rows, cols)
+    window = depth_m[row0:row0 + h, col0:col0 + w]
+    crop_rows, crop_cols = np.nonzero(mask & np.isfinite(window) & (window > 0))
+    rows, cols = crop_rows + row0, crop_cols + col0
+    z = window[crop_rows, crop_cols].astype(np.float64)
+    x = (cols - intrinsics.cx) * z / intrinsics.fx
+    y = (rows - intrinsics.cy) * z / intrinsics.fy
+    return np.stack([x, y, z], axis=1), (rows, cols), (crop_rows, crop_cols)
 
 
 def resolve_device(device: str = "auto"):
@@ -100,8 +136,9 @@ class Predictor:
         device: ``"auto"`` (CUDA when available), ``"cpu"``, ``"cuda:1"``...
         batch_size: images per network call in ``predict_batch``.
         seed: RANSAC seed; every frame's fits start from it, so results do not depend on order.
-        min_score: detections scoring lower are dropped before fitting (0 keeps all the network
-            returns, which is what the AP evaluation wants; a viewer may prefer 0.5).
+        min_score: detections scoring lower are dropped inside the network, before its mask and
+            NOCS heads and the fitting (0 keeps all the network returns, which is what the AP
+            evaluation wants; a viewer may prefer 0.5).
         fit_options: extra keyword options of ``fit_similarity``.
     """
 
@@ -137,10 +174,14 @@ class Predictor:
         return cls(loaded.model, device=device, **options)
 
     def detect(self, rgbs: Sequence[np.ndarray], depths_m: Sequence[np.ndarray] | None = None):
-        """The network alone on a batch: one ``ImagePrediction`` per image (no fitting)."""
+        """The network alone on a batch: one ``ImagePrediction`` per image (no fitting).
+
+        Detections scoring below ``min_score`` are dropped inside the network, before its mask
+        and NOCS heads run on them.
+        """
         from .model.inference import predict as run_network
 
-        return run_network(self.model, rgbs, depths_m)
+        return run_network(self.model, rgbs, depths_m, min_score=self.min_score)
 
     def fit(self, prediction, depth_m: np.ndarray, intrinsics: Intrinsics) -> list[Detection]:
         """Fit a pose to every detection of one ``ImagePrediction``."""
@@ -152,18 +193,13 @@ class Predictor:
             class_id = int(prediction.class_ids[k])
             # No basis to predict a mug's handle visibility from the network: assume it is seen
             # (the conservative choice: the non-symmetric rotation error is the stricter one).
+            crop = prediction.crops[k]
             pose, report = fit_nocs_pose(
-                class_id, prediction.masks[k], prediction.nocs[k], depth_m, intrinsics,
+                class_id, crop.mask, crop.nocs, depth_m, intrinsics, offset=crop.offset,
                 rng=rng, handle_visible=True, fit_options=self.fit_options,
             )
-            detections.append(Detection(
-                class_id=class_id,
-                score=float(prediction.scores[k]),
-                box_xyxy=prediction.boxes_xyxy[k],
-                mask=prediction.masks[k],
-                nocs_map=prediction.nocs[k],
-                pose=pose,
-                fit=report,
+            detections.append(Detection.from_crop(
+                class_id, float(prediction.scores[k]), prediction.boxes_xyxy[k], crop, pose, report,
             ))
         return detections
 

@@ -9,7 +9,7 @@ import torch
 from torchvision.models.detection.roi_heads import project_masks_on_boxes
 from torchvision.ops import roi_align
 
-from nocs_studio.model.nocs_paste import paste_in_image, paste_nocs_in_image
+from nocs_studio.model.nocs_paste import box_regions, paste_crops, paste_in_image, paste_nocs_crops, paste_nocs_in_image
 from nocs_studio.model.nocs_targets import crop_nocs_targets
 from nocs_studio.model.transform import NocsTransform
 
@@ -163,3 +163,33 @@ def test_transform_resizes_the_nocs_target_with_the_masks():
     # nearest neighbour, like the masks: nonzero exactly on the resized mask, and only original values
     assert torch.equal(resized["nocs"].amax(0) > 0, resized["masks"][0] > 0)
     assert torch.isin(resized["nocs"][0][resized["masks"][0] > 0], nocs[0]).all()
+
+
+def test_crops_are_the_full_paste_on_windows_outside_which_it_is_zero():
+    nocs, masks = _scene()
+    boxes = torch.tensor([[COLS[0] - 2.0, ROWS[0] - 1.5, COLS[1] + 2.5, ROWS[1] + 2.0],
+                          [COLS[1] - 3.0, ROWS[0], COLS[1] + 9.0, ROWS[1] + 1.0],
+                          [80.0, 70.0, 90.0, 75.0]], dtype=torch.float64)  # the last lies off the image
+    for scale_xy, shape in (((1.0, 1.0), (H, W)), ((0.5, 0.5), (2 * H, 2 * W))):
+        targets, _ = crop_nocs_targets(nocs, masks, boxes, torch.tensor([0, 1, 0]), 28)
+        mask_grid = project_masks_on_boxes(masks, boxes.float(), torch.tensor([0, 1, 0]), 28)[:, None].to(targets.dtype)
+        full_masks = paste_in_image(mask_grid, boxes, shape, scale_xy=scale_xy)
+        full_nocs = paste_nocs_in_image(targets, mask_grid, boxes, shape, scale_xy=scale_xy, pasted_masks=full_masks)
+        regions = box_regions(boxes, 28, shape, scale_xy=scale_xy)
+        assert regions[2] is None and regions[0] is not None and regions[1] is not None
+        mask_crops = paste_crops(mask_grid, boxes, regions, scale_xy=scale_xy)
+        nocs_crops = paste_nocs_crops(targets, mask_grid, boxes, regions, scale_xy=scale_xy, pasted_masks=mask_crops)
+        assert mask_crops[2].shape == (1, 0, 0) and nocs_crops[2].shape == (3, 0, 0)
+        assert not full_masks[2].any() and not full_nocs[2].any()
+        for n in range(2):
+            row0, row1, col0, col1 = regions[n]
+            # the window is box-sized (the box plus half a grid cell each side, in output pixels)
+            x1, y1, x2, y2 = (boxes[n] / scale_xy[0]).tolist()
+            assert x1 - 2 <= col0 and col1 <= x2 + 3 and y1 - 2 <= row0 and row1 <= y2 + 3
+            assert torch.equal(mask_crops[n], full_masks[n, :, row0:row1, col0:col1])
+            assert torch.equal(nocs_crops[n], full_nocs[n, :, row0:row1, col0:col1])
+            assert mask_crops[n].max() > 0.9 and nocs_crops[n].max() >= 0.1 - 1e-9  # object 1 is all 0.1
+            for pasted in (full_masks[n], full_nocs[n]):
+                outside = pasted.clone()
+                outside[:, row0:row1, col0:col1] = 0
+                assert not outside.any()

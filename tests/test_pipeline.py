@@ -9,7 +9,8 @@ from nocs_studio.categories import CAMERA, is_symmetric
 from nocs_studio.errors import DataError
 from nocs_studio.geometry import Intrinsics, ObjectPose, backproject_image, rotation_angle_deg, rotation_from_axis_angle
 from nocs_studio.model import build_model, save_checkpoint
-from nocs_studio.model.inference import ImagePrediction
+from nocs_studio.detection import Detection
+from nocs_studio.model.inference import ImagePrediction, image_tensor, predict, to_image_predictions
 from nocs_studio.pipeline import Predictor, fit_nocs_pose
 from test_model_overfit import INTRINSICS, train_tiny_model
 
@@ -55,7 +56,7 @@ def test_fit_failures_give_no_pose_and_a_reason():
     predictor = Predictor(build_model("cpu", min_size=48, max_size=64), device="cpu")
     no_depth = mask & False
     no_depth[:5, :5] = True
-    prediction = ImagePrediction(
+    prediction = ImagePrediction.from_full(
         boxes_xyxy=np.array([[18, 12, 46, 36], [0, 0, 5, 5]], np.float32), class_ids=np.array([CAMERA, 1]),
         scores=np.array([0.9, 0.5], np.float32), masks=np.stack([mask, no_depth]), nocs=np.stack([nocs, nocs]),
     )
@@ -131,3 +132,88 @@ def test_predictor_on_an_overfit_model_gives_poses_within_5_degrees_2_cm(overfit
             assert best.fit.inlier_ratio > 0.5
             checked += 1
     assert checked == 3
+
+
+def test_fitting_a_window_gives_the_fit_of_the_full_mask():
+    rotation = rotation_from_axis_angle(np.array([0.2, -1.0, 0.4]), 1.1)
+    mask, nocs, depth = _planted_object(rotation, np.array([0.01, 0.02, 0.7]), 0.4)
+    mask[20:23, 30:33] = False  # a hole: window pixels off the mask must stay out
+    nocs = np.where(mask[..., None], nocs, 0).astype(np.float32)
+    full_pose, full = fit_nocs_pose(CAMERA, mask, nocs, depth, K_SMALL, rng=3)
+    window = (slice(10, 40), slice(15, 50))
+    pose, report = fit_nocs_pose(CAMERA, mask[window], nocs[window], depth, K_SMALL, rng=3, offset=(10, 15))
+    assert report.ok and report.num_points == full.num_points == mask.sum()
+    np.testing.assert_array_equal(pose.rt, full_pose.rt)
+    np.testing.assert_array_equal(report.inlier_pixels, full.inlier_pixels)  # image pixels, not window ones
+    assert mask[tuple(report.inlier_pixels.T)].all()
+    with pytest.raises(ValueError, match="does not fit"):
+        fit_nocs_pose(CAMERA, mask[window], nocs[window], depth, K_SMALL, offset=(30, 15))
+    with pytest.raises(ValueError, match="does not match"):
+        fit_nocs_pose(CAMERA, mask[window], nocs, depth, K_SMALL, offset=(10, 15))
+
+
+def test_detections_keep_crops_and_expand_the_full_maps_on_demand():
+    rotation = rotation_from_axis_angle(np.array([1.0, 0.5, 0.0]), 0.4)
+    mask, nocs, depth = _planted_object(rotation, np.array([0.0, 0.0, 0.7]), 0.5)
+    nocs = np.where(mask[..., None], nocs, 0).astype(np.float32)
+    prediction = ImagePrediction.from_full(np.array([[18, 12, 46, 36]], np.float32), np.array([CAMERA]),
+                                           np.array([0.9], np.float32), mask[None], nocs[None])
+    (crop,) = prediction.crops
+    assert crop.offset == (13, 19) and crop.mask.shape == (23, 27) and crop.mask.all()  # the mask's bounding box
+    predictor = Predictor(build_model("cpu", min_size=48, max_size=64), device="cpu")
+    (detection,) = predictor.fit(prediction, depth, K_SMALL)
+    assert "mask" not in vars(detection) and "nocs_map" not in vars(detection)  # not expanded by the fit
+    assert detection.crop is crop
+    np.testing.assert_array_equal(detection.mask, mask)
+    np.testing.assert_array_equal(detection.nocs_map, nocs)
+    assert detection.nocs_map.dtype == np.float32 and detection.mask.dtype == bool
+    assert detection.mask is detection.mask  # expanded once
+    rng = np.random.default_rng(predictor.seed)  # Predictor.fit: one generator per frame, seeded
+    full_pose, _ = fit_nocs_pose(CAMERA, mask, nocs, depth, K_SMALL, rng=rng)
+    np.testing.assert_array_equal(detection.pose.rt, full_pose.rt)
+    with pytest.raises(AttributeError, match="immutable"):
+        detection.score = 1.0
+
+    # built from full maps (the oracle, the ICP baseline), a detection gives them back as they are
+    made = Detection(CAMERA, 0.5, detection.box_xyxy, mask, nocs, None, detection.fit)
+    assert made.mask is mask and made.nocs_map is nocs
+    assert made.crop.offset == crop.offset
+    np.testing.assert_array_equal(made.crop.nocs, crop.nocs)
+
+
+def test_the_network_outputs_on_windows_equal_the_full_image_paste():
+    torch.manual_seed(0)
+    model = build_model("cpu", min_size=48, max_size=64, box_score_thresh=0.0).eval()
+    rgb = np.random.default_rng(1).integers(0, 255, (96, 128, 3), dtype=np.uint8)  # resized by 1/2 inside
+    with torch.no_grad():
+        (full,) = to_image_predictions(model([image_tensor(rgb)]))
+    (windowed,) = predict(model, [rgb])
+    assert len(windowed) == len(full) > 0
+    np.testing.assert_array_equal(windowed.boxes_xyxy, full.boxes_xyxy)
+    np.testing.assert_array_equal(windowed.scores, full.scores)
+    np.testing.assert_array_equal(windowed.class_ids, full.class_ids)
+    assert windowed.masks.any()
+    np.testing.assert_array_equal(windowed.masks, full.masks)
+    np.testing.assert_array_equal(windowed.nocs, full.nocs)
+    for crop, mask in zip(windowed.crops, full.masks):
+        assert crop.mask.size < mask.size  # box-sized, not the image
+        outside = mask.copy()
+        outside[crop.window] = False
+        assert not outside.any()  # nothing of the mask lies outside its window
+
+
+def test_min_score_inside_the_network_keeps_exactly_the_detections_above_it():
+    torch.manual_seed(0)
+    model = build_model("cpu", min_size=48, max_size=64, box_score_thresh=0.0).eval()
+    rgb = np.random.default_rng(2).integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    (everything,) = predict(model, [rgb])
+    assert len(everything) > 4
+    threshold = float(everything.scores[len(everything) // 2])  # a score that is there: >= keeps it
+    (above,) = predict(model, [rgb], min_score=threshold)
+    keep = everything.scores >= threshold
+    assert 0 < len(above) == keep.sum() < len(everything)
+    np.testing.assert_array_equal(above.boxes_xyxy, everything.boxes_xyxy[keep])
+    np.testing.assert_array_equal(above.scores, everything.scores[keep])
+    np.testing.assert_array_equal(above.masks, everything.masks[keep])
+    np.testing.assert_array_equal(above.nocs, everything.nocs[keep])
+    assert model.roi_heads.score_thresh == 0.0  # the model's own threshold is back

@@ -1,12 +1,26 @@
-"""Running a ``NocsRCNN`` on numpy images and reading its output back as numpy arrays."""
+"""Running a ``NocsRCNN`` on numpy images and reading its output back as numpy arrays.
+
+The model's own eval-mode ``forward`` pastes every detection's mask and NOCS map over the whole
+input image ((N, 1, H, W) and (N, 3, H, W) floats), which is what torchvision's interface promises.
+``predict`` runs the same stages itself and pastes each detection only onto the window its paste
+reaches (``nocs_paste.box_regions``): the same pixel values, box-sized arrays. On the ``cpu``
+preset at 640x480 with 20 detections the full-image paste and its read-back cost more than the
+network (measured in ``nocs-studio bench infer``).
+"""
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import torch
+from torchvision.models.detection.transform import resize_boxes
+
+from ..detection import InstanceCrop
+from .nocs_paste import box_regions, paste_crops, paste_nocs_crops
 
 
 @dataclass(frozen=True)
@@ -17,18 +31,50 @@ class ImagePrediction:
         boxes_xyxy: (N, 4) float32 boxes (x1, y1, x2, y2), pixels.
         class_ids: (N,) int64 class ids.
         scores: (N,) float32 class scores, descending.
-        masks: (N, H, W) bool instance masks (mask probability > threshold).
-        nocs: (N, H, W, 3) float32 NOCS maps in [0, 1], 0 outside each mask.
+        image_shape: (H, W) of the input image.
+        crops: per detection, its mask (mask probability > threshold) and NOCS map (in [0, 1], 0
+            outside the mask) on the window of the image its paste reaches.
+        masks: (N, H, W) bool instance masks, expanded from ``crops`` on first use.
+        nocs: (N, H, W, 3) float32 NOCS maps, expanded from ``crops`` on first use.
     """
 
     boxes_xyxy: np.ndarray
     class_ids: np.ndarray
     scores: np.ndarray
-    masks: np.ndarray
-    nocs: np.ndarray
+    image_shape: tuple[int, int]
+    crops: tuple[InstanceCrop, ...]
 
     def __len__(self) -> int:
         return int(self.class_ids.shape[0])
+
+    @cached_property
+    def masks(self) -> np.ndarray:
+        """(N, H, W) bool instance masks."""
+        out = np.zeros((len(self.crops), *self.image_shape), dtype=bool)
+        for n, crop in enumerate(self.crops):
+            out[n][crop.window] = crop.mask
+        return out
+
+    @cached_property
+    def nocs(self) -> np.ndarray:
+        """(N, H, W, 3) float32 NOCS maps in [0, 1], 0 outside each mask."""
+        out = np.zeros((len(self.crops), *self.image_shape, 3), dtype=np.float32)
+        for n, crop in enumerate(self.crops):
+            out[n][crop.window] = crop.nocs
+        return out
+
+    @classmethod
+    def from_full(cls, boxes_xyxy: np.ndarray, class_ids: np.ndarray, scores: np.ndarray, masks: np.ndarray,
+                  nocs: np.ndarray) -> ImagePrediction:
+        """A prediction from full-size (N, H, W) masks and (N, H, W, 3) NOCS maps (each cropped to its mask)."""
+        masks = np.asarray(masks, dtype=bool)
+        return cls(
+            boxes_xyxy=np.asarray(boxes_xyxy, np.float32),
+            class_ids=np.asarray(class_ids, np.int64),
+            scores=np.asarray(scores, np.float32),
+            image_shape=(int(masks.shape[1]), int(masks.shape[2])),
+            crops=tuple(InstanceCrop.of_full(m, n) for m, n in zip(masks, nocs)),
+        )
 
 
 def image_tensor(rgb: np.ndarray, depth_m: np.ndarray | None = None, *, input_channels: int = 3) -> torch.Tensor:
@@ -60,20 +106,64 @@ def image_tensor(rgb: np.ndarray, depth_m: np.ndarray | None = None, *, input_ch
 
 
 def to_image_predictions(outputs: Sequence[dict], *, mask_threshold: float = 0.5) -> list[ImagePrediction]:
-    """Convert the model's eval-mode output dicts to ``ImagePrediction`` objects."""
+    """Convert the model's eval-mode output dicts (full-size ``masks`` and ``nocs``) to ``ImagePrediction``s."""
     predictions = []
     for out in outputs:
         masks = (out["masks"][:, 0] > mask_threshold).cpu().numpy()
-        nocs = np.ascontiguousarray(out["nocs"].permute(0, 2, 3, 1).float().cpu().numpy())
-        nocs[~masks] = 0.0  # already so at the model's threshold; a stricter one trims further
-        predictions.append(ImagePrediction(
-            boxes_xyxy=out["boxes"].float().cpu().numpy(),
-            class_ids=out["labels"].cpu().numpy().astype(np.int64),
-            scores=out["scores"].float().cpu().numpy(),
-            masks=masks,
-            nocs=nocs,
+        nocs = out["nocs"].permute(0, 2, 3, 1).float().cpu().numpy()
+        predictions.append(ImagePrediction.from_full(
+            out["boxes"].float().cpu().numpy(), out["labels"].cpu().numpy(), out["scores"].float().cpu().numpy(),
+            masks, nocs,
         ))
     return predictions
+
+
+def _detections_on_network_grids(model: torch.nn.Module, images: list[torch.Tensor]) -> tuple[list[dict], list]:
+    """``GeneralizedRCNN.forward`` in eval mode up to (not including) ``transform.postprocess``.
+
+    Returns the roi heads' output per image (boxes in the network's resized image, ``masks``
+    (N, 1, M, M) and ``nocs`` (N, 3, M, M) on each RoI's grid) and the network's image sizes.
+    """
+    batch, _ = model.transform(images)
+    features = model.backbone(batch.tensors)
+    if isinstance(features, torch.Tensor):
+        features = OrderedDict([("0", features)])
+    proposals, _ = model.rpn(batch, features)
+    detections, _ = model.roi_heads(features, proposals, batch.image_sizes)
+    return detections, batch.image_sizes
+
+
+def _image_prediction(result: dict, net_size, size: tuple[int, int], *, paste_threshold: float,
+                      mask_threshold: float) -> ImagePrediction:
+    """Paste one image's RoI grids onto their windows (as ``NocsTransform.postprocess`` does on the image)."""
+    roi_boxes, mask_grid, nocs_grid = result["boxes"], result["masks"], result["nocs"]
+    scale_xy = (net_size[1] / size[1], net_size[0] / size[0])
+    regions = box_regions(roi_boxes, mask_grid.shape[-1], size, scale_xy=scale_xy)
+    # A NOCS pixel is defined only where the pasted mask is (paste_nocs_in_image's pasted_masks),
+    # and the mask is 0 outside its window: the mask's windows hold every nonzero NOCS pixel too.
+    mask_crops = paste_crops(mask_grid, roi_boxes, regions, scale_xy=scale_xy)
+    nocs_crops = paste_nocs_crops(nocs_grid, mask_grid, roi_boxes, regions, scale_xy=scale_xy,
+                                  mask_threshold=paste_threshold, pasted_masks=mask_crops)
+    # One device-to-host copy for all the crops (not two per detection: each is a sync on a GPU).
+    flat = torch.cat([torch.cat([(m[0] > mask_threshold).flatten().to(n.dtype), n.permute(1, 2, 0).flatten()])
+                      for m, n in zip(mask_crops, nocs_crops)]) if mask_crops else torch.zeros(0)
+    flat = flat.float().cpu().numpy()
+    crops, start = [], 0
+    for region, mask_crop in zip(regions, mask_crops):
+        h, w = mask_crop.shape[-2:]
+        mask = flat[start:start + h * w].reshape(h, w) > 0.5
+        nocs = flat[start + h * w:start + 4 * h * w].reshape(h, w, 3).copy()
+        start += 4 * h * w
+        nocs[~mask] = 0.0  # already so at the model's threshold; a stricter one trims further
+        crops.append(InstanceCrop((region[0], region[2]) if region is not None else (0, 0), size, mask, nocs))
+    boxes = resize_boxes(roi_boxes, net_size, size)  # what GeneralizedRCNNTransform.postprocess returns
+    return ImagePrediction(
+        boxes_xyxy=boxes.float().cpu().numpy(),
+        class_ids=result["labels"].cpu().numpy().astype(np.int64),
+        scores=result["scores"].float().cpu().numpy(),
+        image_shape=size,
+        crops=tuple(crops),
+    )
 
 
 @torch.inference_mode()
@@ -83,8 +173,23 @@ def predict(
     depths_m: Sequence[np.ndarray] | None = None,
     *,
     mask_threshold: float = 0.5,
+    min_score: float = 0.0,
 ) -> list[ImagePrediction]:
-    """Run ``model`` (switched to eval mode) on a batch of RGB images (and depth, for 4 channels)."""
+    """Run ``model`` (switched to eval mode) on a batch of RGB images (and depth, for 4 channels).
+
+    The outputs equal ``to_image_predictions(model(images))`` pixel for pixel, without the model's
+    full-image paste of every detection (see the module docstring).
+
+    Args:
+        model: a ``NocsRCNN``.
+        rgbs: (H, W, 3) uint8 images.
+        depths_m: their (H, W) depth in metres (read by 4-channel models only).
+        mask_threshold: mask probability above which a pixel is the object.
+        min_score: detections scoring lower are not returned. Applied as the roi heads' score
+            threshold for this call (when above the model's own), so the mask and NOCS heads never
+            run on them; the detections at or above it are exactly those without it (a box is
+            suppressed by the NMS or the top-N cap only through higher-scoring boxes).
+    """
     config = getattr(model, "config", None)
     channels = config.input_channels if config is not None else 3
     device = next(model.parameters()).device
@@ -92,5 +197,18 @@ def predict(
     if len(depths) != len(rgbs):
         raise ValueError(f"got {len(rgbs)} images but {len(depths)} depth maps")
     images = [image_tensor(rgb, depth, input_channels=channels).to(device) for rgb, depth in zip(rgbs, depths)]
+    sizes = [(int(image.shape[-2]), int(image.shape[-1])) for image in images]
     model.eval()
-    return to_image_predictions(model(images), mask_threshold=mask_threshold)
+    heads = model.roi_heads
+    own_threshold = heads.score_thresh
+    # The roi heads keep float32 scores > threshold (compared in float32): the largest float32
+    # below min_score keeps those >= min_score, as numpy compares them with it.
+    below = float(np.nextafter(np.float32(min_score), np.float32(-np.inf)))
+    heads.score_thresh = max(own_threshold, below)
+    try:
+        results, net_sizes = _detections_on_network_grids(model, images)
+    finally:
+        heads.score_thresh = own_threshold
+    paste_threshold = model.transform.mask_threshold
+    return [_image_prediction(r, net_size, size, paste_threshold=paste_threshold, mask_threshold=mask_threshold)
+            for r, net_size, size in zip(results, net_sizes, sizes)]
