@@ -41,7 +41,7 @@ def find_checkpoints(checkpoint: str | Path) -> list[Path]:
 
 @dataclass(frozen=True)
 class _CroppedDetection:
-    """A posed detection with its mask and NOCS map cut to the mask's box (rows y0:y1, cols x0:x1)."""
+    """A posed detection with its mask and NOCS map on a window of the image (top-left at ``offset``)."""
 
     class_id: int
     score: float
@@ -55,13 +55,10 @@ class _CroppedDetection:
 
     @classmethod
     def of(cls, detection) -> _CroppedDetection:
-        mask = np.asarray(detection.mask, dtype=bool)
-        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-        y0, y1 = (int(rows[0]), int(rows[-1]) + 1) if len(rows) else (0, 0)
-        x0, x1 = (int(cols[0]), int(cols[-1]) + 1) if len(cols) else (0, 0)
+        crop = detection.crop  # the pipeline's window: the full-image maps are never built
         pose = detection.pose
-        return cls(int(detection.class_id), float(detection.score), pose.rt, pose.extents, (y0, x0),
-                   mask[y0:y1, x0:x1].copy(), np.asarray(detection.nocs_map[y0:y1, x0:x1], dtype=np.float16),
+        return cls(int(detection.class_id), float(detection.score), pose.rt, pose.extents, tuple(crop.offset),
+                   np.asarray(crop.mask, dtype=bool).copy(), np.asarray(crop.nocs, dtype=np.float16),
                    float(detection.fit.inlier_ratio), np.asarray(detection.fit.inlier_pixels))
 
     def expand(self, shape: tuple[int, int]) -> PredictedObject:

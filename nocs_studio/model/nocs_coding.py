@@ -44,6 +44,8 @@ def decode_nocs(head_output: torch.Tensor, *, mode: str = "bins", decoding: str 
     num_bins = head_output.shape[2]
     centres = bin_centres(num_bins, device=head_output.device, dtype=head_output.dtype)
     if decoding == "bin_centre":
-        return centres[head_output.argmax(dim=2)]
+        # max(...).indices over the strided bin axis is several times faster than argmax on a CPU
+        # (the same indices, ties included: the first maximum)
+        return centres[head_output.max(dim=2).indices]
     probs = head_output.softmax(dim=2)
     return torch.einsum("nakxy,k->naxy", probs, centres)
