@@ -12,7 +12,8 @@ Training targets (per image dict, besides torchvision's ``boxes``, ``labels``, `
 - ``has_nocs`` (optional): a bool scalar (the whole image) or (G,) per instance; False skips the
   NOCS loss for that image or instance.
 
-Inference adds ``nocs`` (N, 3, 28, 28) per image; ``NocsTransform.postprocess`` pastes it.
+Inference adds ``nocs`` (N, 3, 28, 28) per image; ``NocsTransform.postprocess`` pastes it onto the image
+(``model.inference.predict`` pastes it onto per-detection windows instead).
 """
 
 from __future__ import annotations
