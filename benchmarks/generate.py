@@ -21,7 +21,7 @@ import tempfile
 from pathlib import Path
 
 from nocs_studio.io.meta import read_meta
-from nocs_studio.synth.generate import generate_dataset
+from nocs_studio.synth.generate import generate_dataset, worker_threads
 
 GOAL = {"images_per_second_2_workers": 10.0}
 
@@ -72,6 +72,9 @@ def run(*, quick: bool) -> dict:
         "image_size": [640, 480],
         "fewest_objects_in_a_frame": min(fewest_one, fewest_two),
         "same_bytes_with_1_and_2_workers": identical,
+        # each of the 2 workers raycasts, blurs and multiplies on this many threads (its share
+        # of the cores: no oversubscription); the 1-worker run uses all of them
+        "threads_per_worker": worker_threads(2),
         # CPU time does not depend on what else runs on the machine; 2 free cores would give
         # about 2 / cpu_seconds_per_image images per second
         "cpu_seconds_per_image": {"1_worker": round(cpu_one, 3), "2_workers": round(cpu_two, 3)},

@@ -152,3 +152,34 @@ def test_a_folder_is_synced_once_for_its_data_and_once_for_its_meta_files(tmp_pa
     assert len(syncs) == 2 and frame_files(tmp_path, "val", 0).folder in syncs[1]  # data, then the meta files
     assert all(frame_files(tmp_path, "val", i).meta.is_file() for i in range(3))
     assert not list(tmp_path.rglob("*.tmp"))  # every temporary file was renamed into place
+
+
+def _thread_share(expected: int) -> tuple[int, int]:
+    """A ``run_jobs`` job: (1, 0) when this process raycasts, runs OpenCV and sees OpenMP / BLAS
+    limited to ``expected`` threads, else (0, 1)."""
+    import os
+
+    import cv2
+
+    from nocs_studio.synth.raycasting import ray_threads
+
+    limits = {os.environ.get(name) for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    ok = ray_threads() == expected and cv2.getNumThreads() == expected and limits == {str(expected)}
+    return int(ok), int(not ok)
+
+
+def test_each_worker_gets_its_share_of_the_threads(monkeypatch):
+    import os
+
+    from nocs_studio.synth.generate import run_jobs, worker_threads
+
+    class Bar:
+        def update(self, n):
+            pass
+
+    monkeypatch.setenv("OMP_NUM_THREADS", "7")
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    share = worker_threads(2)
+    assert share == max(1, len(os.sched_getaffinity(0)) // 2)
+    assert run_jobs(_thread_share, [(share,), (share,)], workers=2, bar=Bar()) == (2, 0)
+    assert os.environ["OMP_NUM_THREADS"] == "7" and "OPENBLAS_NUM_THREADS" not in os.environ  # restored

@@ -272,3 +272,84 @@ def test_block_sampled_shadows_match_full_shadow_rays():
     np.testing.assert_array_equal(blocks[:, top_left], full[:, top_left])
     assert (blocks != full).mean() < 0.01  # only along the shadow edges
     np.testing.assert_array_equal(block_visibility(scene, points, normals, lighting, mask, step=1), full)
+
+
+def test_srgb_table_gives_the_formula_codes():
+    from nocs_studio.synth.shading import _SRGB_EDGES, _srgb_formula, linear_from_srgb, srgb_from_linear
+
+    codes = np.arange(256, dtype=np.uint8)
+    np.testing.assert_array_equal(srgb_from_linear(linear_from_srgb(codes)), codes)  # every code comes back
+    edges = _SRGB_EDGES[:-1]
+    values = np.concatenate([
+        np.random.default_rng(0).random(200_000) ** 2.4,  # dense near black, where the codes crowd
+        edges, np.nextafter(edges, 0.0), np.nextafter(edges, 1.0),  # either side of every code's edge
+        [0.0, 1.0, 0.0031308, 0.5],
+    ])
+    np.testing.assert_array_equal(srgb_from_linear(values), _srgb_formula(values))
+    single = values.astype(np.float32)  # float32 input: the codes of the float64 formula at its values
+    np.testing.assert_array_equal(srgb_from_linear(single), _srgb_formula(single.astype(np.float64)))
+    np.testing.assert_array_equal(srgb_from_linear(np.array([-0.5, 7.0, np.nan, 0.0031308 * 0.5])), [0, 255, 0, 5])
+    rgb = srgb_from_linear(np.full((4, 5, 3), 0.216))  # keeps its shape: mid grey is code 128
+    assert rgb.shape == (4, 5, 3) and rgb.dtype == np.uint8 and (rgb == 128).all()
+
+
+class _CountingScene:
+    """An open3d scene that counts the shadow rays cast into it."""
+
+    def __init__(self, scene):
+        self.scene, self.rays = scene, 0
+
+    def test_occlusions(self, rays, **kwargs):
+        self.rays += rays.shape[0]
+        return self.scene.test_occlusions(rays, **kwargs)
+
+
+def test_shadow_rays_only_for_the_lights_a_surface_faces():
+    from nocs_studio.synth.render import _ObjectScene
+    from nocs_studio.synth.shading import blocked_lights, visibility
+
+    # a cube at z = 1 between the origin side and a light at z = 3; a second light at z = -3
+    occluder = _ObjectScene([_place(_cube((0.2, 0.2, 0.2)), np.eye(3), [0.0, 0.0, 1.0])])
+    lighting = Lighting((Light(np.array([0.0, 0.0, 3.0]), np.ones(3)), Light(np.array([0.0, 0.0, -3.0]), np.ones(3))), np.zeros(3), UP)
+    points = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    normals = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [0.0, 0.0, 1.0]])  # towards the cube, away from it, beside it
+    counting = _CountingScene(occluder.scene)
+    lit = visibility(counting, points, normals, lighting)
+    np.testing.assert_array_equal(lit, [[False, False, True], [False, True, False]])
+    assert counting.rays == 3  # one ray per point and light it faces
+    blocked = blocked_lights(counting, points, normals, lighting)
+    np.testing.assert_array_equal(blocked, [[True, False, False], [False, False, False]])  # facing away is no cast shadow
+
+
+def test_pixels_without_objects_or_shadows_keep_the_background_bytes():
+    lighting = Lighting((Light(np.array([-0.8, -0.5, 0.9]), np.array([0.9, 0.9, 0.9])),), np.full(3, 0.15), UP)
+    table = _plane_background([0.0, -1.0, 0.0], 0.3, lighting=lighting)
+    texture = np.random.default_rng(5).integers(0, 256, size=table.rgb.shape, dtype=np.uint8)  # every code appears
+    table = Background(texture, table.depth_m, K, lighting, UP, normals=table.normals)
+    cube = _cube((0.1, 0.1, 0.1))
+    out = render([_place(cube, np.eye(3), [0.0, 0.25, 1.0])], K, background=table)
+    changed = np.any(out.rgb != texture, axis=2)
+    assert (out.instance_ids > 0).sum() > 50
+    darker = out.rgb.astype(int).sum(axis=2) < texture.astype(int).sum(axis=2)
+    assert (changed & (out.instance_ids == 0)).sum() > 20  # the shadow
+    assert not (changed & (out.instance_ids == 0) & ~darker).any()  # the background changes only by darkening
+    assert (changed | (out.instance_ids == 0)).all()
+    assert np.array_equal(render([], K, background=table).rgb, texture)
+
+
+def test_traced_pixels_hold_every_pixel_that_sees_an_object():
+    from nocs_studio.synth.render import _object_pixels, _ObjectScene
+
+    objects = [
+        _place(_cube((0.2, 0.1, 0.15)), rotation_from_axis_angle([1.0, 1.0, 0.3], 0.8), [0.1, -0.05, 0.9]),
+        _place(make_shape(MUG, 1), rotation_from_axis_angle([0.0, 1.0, 0.0], 2.0), [-0.15, 0.05, 0.7], instance_id=2),
+        _place(_cube(), np.eye(3), [0.3, 0.0, 0.25], instance_id=3),  # close, partly outside the view
+    ]
+    lighting = _lighting()
+    pixels = _object_pixels(objects, K)
+    everything = _ObjectScene(objects).trace(pixel_rays(K), lighting, np.arange(K.width * K.height))
+    assert len(everything.index) > 500
+    assert np.isin(everything.index, pixels).all()  # no pixel that sees an object is skipped
+    assert np.all(np.diff(pixels) > 0) and len(pixels) < 0.8 * K.width * K.height
+    behind = _place(_cube(), np.eye(3), [0.0, 0.0, 0.05], instance_id=4)  # straddles the camera plane
+    assert len(_object_pixels(objects + [behind], K)) == K.width * K.height

@@ -108,3 +108,56 @@ def test_camera_noise_is_seeded_and_bounded():
     assert a.dtype == np.uint8 and a.shape == rgb.shape
     assert np.abs(a.astype(int) - rgb.astype(int)).mean() < 30
     assert not np.array_equal(a, rgb)
+
+
+def test_camera_exposure_table_matches_the_formula():
+    """Gain and gamma come from a table: exact on an unblurred image, within a level after a blur."""
+    import cv2
+
+    from nocs_studio.synth.sensor_noise import CameraNoise
+
+    rgb = np.random.default_rng(0).integers(0, 256, size=(40, 50, 3), dtype=np.uint8)
+    for blur in ((0.0, 0.0), (0.8, 0.8)):
+        noise = CameraNoise(blur_sigma_px=blur, noise_sigma=(0.0, 0.0), gamma=(0.85, 1.15), gain=(0.85, 1.1))
+        for seed in range(5):
+            out = noisy_color(rgb, np.random.default_rng(seed), noise=noise)
+            draws = np.random.default_rng(seed)
+            sigma, gain, gamma = draws.uniform(*blur), draws.uniform(*noise.gain), draws.uniform(*noise.gamma)
+            image = rgb.astype(np.float64) / 255.0
+            if sigma > 0.3:
+                image = cv2.GaussianBlur(image.astype(np.float32), (0, 0), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_REFLECT).astype(np.float64)
+            expected = np.round(255.0 * np.clip(image * gain, 0.0, 1.0) ** gamma)
+            difference = np.abs(out.astype(int) - expected)
+            if sigma > 0.3:
+                assert difference.max() <= 1 and (difference > 0).mean() < 0.01
+            else:
+                assert difference.max() == 0
+
+
+def test_depth_edges_of_a_step_and_a_hole():
+    depth = np.full((6, 7), 2.0)
+    depth[:, 4:] = 1.0  # a step of 1 m between columns 3 and 4
+    depth[1, 1] = 0.0  # a hole: its neighbours are edges, the hole itself has no depth
+    depth[4, 1] = 2.05  # 5 cm on 2 m: under 3% of the depth, not an edge
+    edges = depth_edges(depth, 0.02)
+    expected = np.zeros_like(edges)
+    expected[:, 3:5] = True
+    expected[[0, 2, 1, 1], [1, 1, 0, 2]] = True
+    np.testing.assert_array_equal(edges, expected)
+
+
+def test_box_surface_is_a_closed_tiled_box():
+    import trimesh
+
+    from nocs_studio.synth.scenes import box_surface
+
+    extents = np.array([16.0, 0.05, 2.8])  # a floor-sized slab
+    vertices, faces = box_surface(extents, tile_m=1.0)
+    mesh = trimesh.Trimesh(vertices, faces, process=True)  # merges the shared edge vertices
+    assert mesh.is_watertight and mesh.is_winding_consistent
+    assert mesh.volume == pytest.approx(np.prod(extents))  # outward winding: a positive volume
+    assert mesh.area == pytest.approx(2 * (16.0 * 0.05 + 16.0 * 2.8 + 0.05 * 2.8))
+    np.testing.assert_allclose(mesh.bounds, [-extents / 2, extents / 2])
+    edges = np.linalg.norm(mesh.vertices[mesh.edges_unique[:, 0]] - mesh.vertices[mesh.edges_unique[:, 1]], axis=1)
+    assert edges.max() <= np.sqrt(2.0) + 1e-9  # cells of at most 1 m x 1 m (their diagonals)
+    assert len(box_surface(np.array([0.3, 0.2, 0.1]))[1]) == 12  # a small box: two triangles a face

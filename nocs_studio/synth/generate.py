@@ -12,8 +12,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
 from multiprocessing import get_context
@@ -28,6 +30,7 @@ from ..io.meta import MetaLine, write_meta
 from .background import Background
 from .compose import FrameRecipe, compose_frame
 from .placement import SupportPlane, detect_support_plane
+from .raycasting import set_ray_threads
 from .real_backgrounds import open_background_folder
 from .scenes import sample_tabletop
 from .shapes import SPLITS
@@ -36,7 +39,8 @@ from .shapes.importer import open_mesh_library
 from .writer import FRAMES_PER_FOLDER, frame_files, frame_is_complete, frame_meta_lines, write_frame_data
 
 CONFIG_NAME = "generate.json"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""Bumped whenever the same seed and settings give other frames (2: tiled room meshes move placements)."""
 _BACKGROUND, _FRAME, _FALLBACK = 0, 1, 2  # random stream tags
 
 
@@ -60,9 +64,47 @@ def parse_shard(text: str) -> tuple[int, int]:
     return index, count
 
 
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def worker_threads(workers: int) -> int:
+    """Threads each of ``workers`` processes may use: its share of this process's cores (at least 1)."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, cores // workers)
+
+
+@contextmanager
+def _thread_environment(threads: int) -> Iterator[None]:
+    """Processes started inside the block see ``threads`` in the thread variables that OpenMP and
+    BLAS read once, when they load (after that no call can change them); restored after."""
+    saved = {name: os.environ.get(name) for name in _THREAD_VARIABLES}
+    os.environ.update({name: str(threads) for name in _THREAD_VARIABLES})
+    try:
+        yield
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+def _start_worker(threads: int) -> None:
+    """A worker process's start: raycasts and OpenCV on ``threads`` threads (its share of the cores)."""
+    import cv2
+
+    set_ray_threads(threads)
+    cv2.setNumThreads(threads)
+
+
 def run_jobs(job, tasks: list[tuple], *, workers: int, bar) -> tuple[int, int]:
     """Run ``job(*task)`` -> (written, skipped) for every task, in this process or in ``workers``
-    spawned processes, advancing the progress ``bar``; returns the totals."""
+    spawned processes, advancing the progress ``bar``; returns the totals.
+
+    Each worker gets its share of the cores (``worker_threads``) for open3d raycasts, OpenCV,
+    OpenMP and BLAS, whose thread pools otherwise each take every core: two workers on two
+    cores would run four threads or more and lose time switching and spinning.
+    """
     written = skipped = 0
 
     def add(result: tuple[int, int]) -> None:
@@ -74,7 +116,10 @@ def run_jobs(job, tasks: list[tuple], *, workers: int, bar) -> tuple[int, int]:
         for task in tasks:
             add(job(*task))
     else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        threads = worker_threads(workers)
+        with _thread_environment(threads), ProcessPoolExecutor(
+            max_workers=workers, mp_context=get_context("spawn"), initializer=_start_worker, initargs=(threads,)
+        ) as pool:
             for future in as_completed([pool.submit(job, *task) for task in tasks]):
                 add(future.result())
     return written, skipped

@@ -4,6 +4,12 @@ One ray per pixel centre gives exact labels: z-depth, instance ids, and NOCS coo
 interpolated with the hit's barycentric coordinates from the per-vertex NOCS values. Colour is
 shaded (``shading``) with shadow rays, composited with the background by a depth test, and
 optionally supersampled with extra rays per pixel (labels stay those of the pixel centre).
+
+Per frame, work is spent only where the objects change the image: camera rays inside the
+objects' projected boxes, shadow rays only for the lights a surface faces (all lights in one
+open3d call) and, on the background, only from pixels the objects can shadow; the rest of the
+colour image is the background's bytes. The objects' scene is rebuilt every frame (no cached
+scene: ``annotate.render_labels`` keeps its own for sequences that reuse one).
 """
 
 from __future__ import annotations
@@ -17,7 +23,8 @@ from ..categories import MUG
 from ..geometry import Intrinsics, ObjectPose, project, transform_points
 from .background import Background
 from .materials import Material
-from .shading import Lighting, linear_from_srgb, shade, shadow_ratio, srgb_from_linear, visibility
+from .raycasting import cast, new_scene, packed_rays
+from .shading import Lighting, blocked_lights, facing_lights, linear_from_srgb, shade, shadow_ratio, srgb_from_linear
 from .shapes import ShapeInstance
 
 HANDLE_MIN_PIXELS = 10
@@ -96,9 +103,18 @@ def _pixel_rays(intrinsics: Intrinsics, offset: tuple[float, float]) -> np.ndarr
 
 @dataclass
 class _Samples:
-    """Surface samples of one ray per pixel (flat arrays over all pixels)."""
+    """Surface samples of the rays that hit an object (flat arrays over those rays).
 
-    hit: np.ndarray
+    Attributes:
+        index: (K,) flat pixel index of each hit, ascending.
+        depth: (K,) float32 z-depth.
+        object_index: (K,) index into the scene's objects.
+        nocs, normals, color: (K, 3) NOCS coordinates, camera-frame shading normals, linear RGB.
+        dropout: (K,) the surface's chance of missing sensor depth.
+        handle: (K,) bool, on a mug's handle.
+    """
+
+    index: np.ndarray
     depth: np.ndarray
     object_index: np.ndarray
     nocs: np.ndarray
@@ -115,41 +131,32 @@ class _ObjectScene:
         import open3d as o3d
 
         self.objects = objects
-        self.scene = o3d.t.geometry.RaycastingScene()
-        self.geometry_to_object: dict[int, int] = {}
+        self.scene = new_scene()
+        table: dict[int, int] = {}
         for index, obj in enumerate(objects):
             vertices = transform_points(obj.pose.rt, obj.shape.mesh.vertices).astype(np.float32)
             faces = np.asarray(obj.shape.mesh.faces, dtype=np.uint32)
             gid = self.scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(faces))
-            self.geometry_to_object[int(gid)] = index
+            table[int(gid)] = index
+        self._object_of_geometry = np.full(max(table, default=-1) + 1, -1, dtype=np.int64)
+        self._object_of_geometry[list(table)] = list(table.values())
 
     def trace(self, rays: np.ndarray, lighting: Lighting, pixels: np.ndarray) -> _Samples:
-        """Cast camera rays (origin at the camera) through ``pixels`` (flat indices) and shade the hits.
-
-        Returns samples over all ``len(rays)`` pixels; those outside ``pixels`` are misses.
-        """
-        import open3d as o3d
-
-        n = len(rays)
+        """Cast camera rays (origin at the camera) through ``pixels`` (ascending flat indices of
+        ``rays``) and shade the hits; returns the samples of the rays that hit."""
         rays = rays[pixels]
-        packed = np.concatenate([np.zeros_like(rays), rays], axis=1).astype(np.float32)
-        result = self.scene.cast_rays(o3d.core.Tensor(packed))
-        t_hit = result["t_hit"].numpy()
-        local = np.nonzero(np.isfinite(t_hit))[0]
+        result = cast(self.scene, packed_rays(0.0, rays))
+        t_hit = result["t_hit"]
+        local = np.flatnonzero(np.isfinite(t_hit))
         index = pixels[local]
-        hit = np.zeros(n, dtype=bool)
-        hit[index] = True
-        depth = np.zeros(n, dtype=np.float32)
-        depth[index] = t_hit[local]
-        geometry = result["geometry_ids"].numpy()[local].astype(np.int64)
-        face = result["primitive_ids"].numpy()[local].astype(np.int64)
-        uv = result["primitive_uvs"].numpy()[local].astype(np.float64)
-        face_normal = result["primitive_normals"].numpy()[local].astype(np.float64)
+        depth = t_hit[local]
+        geometry = result["geometry_ids"][local].astype(np.int64)
+        face = result["primitive_ids"][local].astype(np.int64)
+        uv = result["primitive_uvs"][local].astype(np.float64)
+        face_normal = result["primitive_normals"][local].astype(np.float64)
         bary = np.stack([1.0 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], axis=1)
-        table = np.full(max(self.geometry_to_object, default=-1) + 1, -1, dtype=np.int64)
-        table[list(self.geometry_to_object)] = list(self.geometry_to_object.values())
-        obj_index = table[geometry] if len(local) else np.zeros(0, np.int64)
-        points = t_hit[local, None].astype(np.float64) * rays[local]
+        obj_index = self._object_of_geometry[geometry]
+        points = depth[:, None].astype(np.float64) * rays[local]
 
         k = len(index)
         nocs = np.zeros((k, 3))
@@ -158,8 +165,8 @@ class _ObjectScene:
         specular, shininess, dropout = np.zeros(k), np.ones(k), np.zeros(k)
         handle = np.zeros(k, dtype=bool)
         for i, obj in enumerate(self.objects):
-            sel = obj_index == i
-            if not sel.any():
+            sel = np.flatnonzero(obj_index == i)
+            if not len(sel):
                 continue
             shape = obj.shape
             f = face[sel]
@@ -171,45 +178,44 @@ class _ObjectScene:
             albedo[sel], specular[sel], shininess[sel], dropout[sel] = obj.material.evaluate(parts, nocs[sel])
             if shape.class_id == MUG:
                 handle[sel] = shape.part_faces("handle")[f]
-        normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+        normals /= np.maximum(np.sqrt(np.einsum("ij,ij->i", normals, normals)), 1e-12)[:, None]
         # the geometric normal facing the camera: shadow-ray offsets, and the fallback where an
         # interpolated normal turns away from the camera at a silhouette
         face_normal *= np.where(np.einsum("ij,ij->i", face_normal, points) > 0, -1.0, 1.0)[:, None]
         away = np.einsum("ij,ij->i", normals, points) >= 0
         normals[away] = face_normal[away]
-        lit = visibility(self.scene, points, face_normal, lighting)
+        # shadow rays leave along the geometric normal, for the lights the shading normal faces
+        # (the lights that ``shade`` can use)
+        facing = facing_lights(points, normals, lighting)
+        lit = facing & ~blocked_lights(self.scene, points, face_normal, lighting, facing)
         color = shade(points, normals, albedo, specular, shininess, lighting, lit)
-
-        def full(values: np.ndarray, fill: float = 0.0) -> np.ndarray:
-            out = np.full((n,) + values.shape[1:], fill, dtype=values.dtype)
-            out[index] = values
-            return out
-
-        return _Samples(
-            hit=hit,
-            depth=depth,
-            object_index=full(obj_index, -1),
-            nocs=full(nocs),
-            normals=full(normals),
-            color=full(color),
-            dropout=full(dropout),
-            handle=full(handle, False),
-        )
+        return _Samples(index, depth, obj_index, nocs, normals, color, dropout, handle)
 
 
 def _object_pixels(objects: list[SceneObject], intrinsics: Intrinsics) -> np.ndarray:
-    """Flat indices of the pixels inside the objects' projected bounding boxes (all if one is behind)."""
+    """Ascending flat indices of the pixels that may see an object (all if one is behind the camera).
+
+    An object projects inside the convex hull of its projected box corners (perspective maps
+    the convex box to a convex region); the hull, grown by a pixel, holds every pixel centre
+    that can see the object, with a quarter to a third fewer rays than its bounding rectangle.
+    """
+    import cv2
+
     h, w = intrinsics.height, intrinsics.width
-    inside = np.zeros((h, w), dtype=bool)
+    inside = np.zeros((h, w), dtype=np.uint8)
     for obj in objects:
         corners = obj.pose.corners()
         if np.any(corners[:, 2] <= 1e-6):
             return np.arange(h * w)
         uv = project(corners, intrinsics)
-        u0, v0 = np.floor(uv.min(axis=0)).astype(int) - 1
-        u1, v1 = np.ceil(uv.max(axis=0)).astype(int) + 1
-        inside[max(v0, 0) : max(min(v1 + 1, h), 0), max(u0, 0) : max(min(u1 + 1, w), 0)] = True
-    return np.flatnonzero(inside)
+        if np.abs(uv).max() < 1e5:  # sub-pixel (1/16) vertices in int32
+            hull = cv2.convexHull(np.round(uv * 16.0).astype(np.int32))
+            cv2.fillConvexPoly(inside, hull, 1, lineType=cv2.LINE_8, shift=4)
+        else:  # just in front of the camera: its bounding rectangle, clipped to the image
+            u0, v0 = np.floor(uv.min(axis=0)).astype(int)
+            u1, v1 = np.ceil(uv.max(axis=0)).astype(int)
+            inside[max(v0, 0) : max(min(v1 + 1, h), 0), max(u0, 0) : max(min(u1 + 1, w), 0)] = 1
+    return np.flatnonzero(cv2.dilate(inside, np.ones((3, 3), np.uint8)))
 
 
 def shadow_receivers(objects: list[SceneObject], lighting: Lighting, background: Background, *, step: int = 4, margin: float = 1.15) -> np.ndarray:
@@ -258,7 +264,7 @@ coarse. Object pixels always get their own rays."""
 
 
 def block_visibility(scene, points: np.ndarray, normals: np.ndarray, lighting: Lighting, mask: np.ndarray, *, step: int = SHADOW_STEP) -> np.ndarray:
-    """``visibility`` of the pixels of ``mask`` (H, W), traced on one pixel per ``step`` block.
+    """``visibility`` of the pixels of ``mask`` (H, W), shadow rays traced on one pixel per ``step`` block.
 
     Args:
         scene: the occluders (an open3d ``RaycastingScene``).
@@ -268,48 +274,86 @@ def block_visibility(scene, points: np.ndarray, normals: np.ndarray, lighting: L
         mask: (H, W) bool, the pixels that ``points`` belong to.
 
     Returns:
-        (L, N) bool. A block whose top-left pixel is in the mask shares that pixel's result;
-        the pixels of other blocks (at an object's foot, a silhouette) are traced themselves,
-        so contact shadows stay whole.
+        (L, N) bool. Whether a pixel faces a light is its own; whether an occluder hides the
+        light is that of its block's top-left pixel when that one is in the mask, else its own
+        (at an object's foot, a silhouette), so contact shadows stay whole.
     """
+    facing = facing_lights(points, normals, lighting)
+    return facing & ~_block_blocked(scene, points, normals, lighting, mask, facing, step)
+
+
+def _block_blocked(scene, points: np.ndarray, normals: np.ndarray, lighting: Lighting, mask: np.ndarray, facing: np.ndarray, step: int) -> np.ndarray:
+    """``blocked_lights`` of the pixels of ``mask``, traced on one pixel per ``step`` block (see ``block_visibility``)."""
     h, w = mask.shape
     flat = np.flatnonzero(mask)
     if step == 1 or len(flat) == 0:
-        return visibility(scene, points, normals, lighting)
-    sampled = np.repeat(np.repeat(mask[::step, ::step], step, axis=0), step, axis=1)[:h, :w]
-    top_left = np.zeros((h, w), dtype=bool)
-    top_left[::step, ::step] = True
-    traced = ((mask & top_left) | (mask & ~sampled)).reshape(-1)[flat]  # per point of the mask
-    lit_traced = visibility(scene, points[traced], normals[traced], lighting)
-    grid = np.ones((len(lighting.lights), h, w), dtype=bool)
-    grid.reshape(len(lighting.lights), -1)[:, flat[traced]] = lit_traced
-    blocks = np.repeat(np.repeat(grid[:, ::step, ::step], step, axis=1), step, axis=2)[:, :h, :w]
-    grid = np.where(sampled[None], blocks, grid)
-    return grid.reshape(len(lighting.lights), -1)[:, flat]
+        return blocked_lights(scene, points, normals, lighting, facing)
+    rows, cols = np.divmod(flat, w)
+    blocks_wide = -(-w // step)
+    block = (rows // step) * blocks_wide + cols // step  # per point of the mask
+    # index arrays, not masks: each is used on every light's row
+    shares = np.flatnonzero((rows % step == 0) & (cols % step == 0))  # a block's top-left: traces for its block
+    joining = mask[::step, ::step].reshape(-1)[block]  # its block's top-left is in the mask: shares that one's
+    joins = np.flatnonzero(joining)
+    tracing = ~joining  # the others trace for themselves alone
+    tracing[shares] = True
+    traced = np.flatnonzero(tracing)
+    # a block's top-left pixel traces the lights that any pixel of its block faces (its own
+    # facing may differ at a crease); the others trace the lights they face
+    blocks = -(-h // step) * blocks_wide
+    lights = len(facing)
+    block_faces = np.zeros((lights, blocks), dtype=bool)
+    for i in range(lights):
+        block_faces[i, block[facing[i]]] = True
+    want = facing.copy()
+    want[:, shares] = block_faces[:, block[shares]]
+    blocked = np.zeros(facing.shape, dtype=bool)
+    blocked[:, traced] = blocked_lights(scene, points[traced], normals[traced], lighting, want[:, traced])
+    of_block = np.zeros((lights, blocks), dtype=bool)
+    of_block[:, block[shares]] = blocked[:, shares]
+    blocked[:, joins] = of_block[:, block[joins]]
+    return blocked & facing
 
 
-def _background_linear(background: Background | None, intrinsics: Intrinsics, lighting: Lighting, scene: _ObjectScene, covered: np.ndarray) -> np.ndarray:
-    """(H * W, 3) linear background colour, darkened where the objects shadow it."""
-    n = intrinsics.width * intrinsics.height
-    if background is None:
-        return np.zeros((n, 3))
-    linear = linear_from_srgb(background.rgb).reshape(-1, 3).astype(np.float64)
-    if not scene.objects:
-        return linear
+def _background_shadows(background: Background, lighting: Lighting, scene: _ObjectScene, covered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The background pixels that the objects shadow, and how much of their light they keep.
+
+    Returns:
+        (S,) ascending flat pixel indices and (S, 3) factors for their linear colour.
+    """
+    intrinsics = background.intrinsics
     h, w = intrinsics.height, intrinsics.width
+    none = np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+    if not scene.objects:
+        return none
     depth = background.depth_m.reshape(-1)
     receivers = (depth > 0) & ~covered & shadow_receivers(scene.objects, lighting, background).reshape(-1)
     receive = np.flatnonzero(receivers)
-    if len(receive):
-        rows, cols = np.divmod(receive, w)  # lift only the receivers
-        z = depth[receive].astype(np.float64)
-        points = np.stack([(cols - intrinsics.cx) * z / intrinsics.fx, (rows - intrinsics.cy) * z / intrinsics.fy, z], axis=1)
-        normals = background.surface_normals().reshape(-1, 3)[receive].astype(np.float64)
-        lit = block_visibility(scene.scene, points, normals, lighting, receivers.reshape(h, w))
-        shadowed = ~lit.all(axis=0)
-        if shadowed.any():
-            ratio = shadow_ratio(points[shadowed], normals[shadowed], lighting, lit[:, shadowed])
-            linear[receive[shadowed]] *= ratio
+    if not len(receive):
+        return none
+    rows, cols = np.divmod(receive, w)  # lift only the receivers
+    z = depth[receive].astype(np.float64)
+    points = np.stack([(cols - intrinsics.cx) * z / intrinsics.fx, (rows - intrinsics.cy) * z / intrinsics.fy, z], axis=1)
+    normals = background.surface_normals().reshape(-1, 3)[receive].astype(np.float64)
+    facing = facing_lights(points, normals, lighting)
+    blocked = _block_blocked(scene.scene, points, normals, lighting, receivers.reshape(h, w), facing, SHADOW_STEP)
+    shadowed = np.flatnonzero(blocked.any(axis=0))
+    if not len(shadowed):
+        return none
+    lit = facing[:, shadowed] & ~blocked[:, shadowed]
+    return receive[shadowed], shadow_ratio(points[shadowed], normals[shadowed], lighting, lit)
+
+
+def _background_linear_at(background: Background | None, pixels: np.ndarray, shadows: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """(P, 3) linear colour of the background at ``pixels`` (ascending flat indices), shadows applied."""
+    if background is None:
+        return np.zeros((len(pixels), 3))
+    linear = linear_from_srgb(background.rgb.reshape(-1, 3)[pixels]).astype(np.float64)
+    index, ratio = shadows
+    if len(index) and len(pixels):
+        at = np.minimum(np.searchsorted(pixels, index), len(pixels) - 1)
+        inside = pixels[at] == index
+        linear[at[inside]] *= ratio[inside]
     return linear
 
 
@@ -349,43 +393,65 @@ def render(
     if background is not None and background.depth_m.shape != (h, w):
         raise ValueError(f"background is {background.depth_m.shape}, intrinsics say {(h, w)}")
 
+    n = h * w
     scene = _ObjectScene(objects)
     pixels = _object_pixels(objects, intrinsics)
     centre = scene.trace(pixel_rays(intrinsics), lighting, pixels)
-    bg_depth = background.depth_m.reshape(-1) if background is not None else np.zeros(h * w, np.float32)
-    if depth_test:
-        in_front = lambda s: s.hit & ((bg_depth <= 0) | (s.depth < bg_depth))  # noqa: E731
-    else:
-        in_front = lambda s: s.hit  # noqa: E731
-    visible = in_front(centre)
-    bg_linear = _background_linear(background, intrinsics, lighting, scene if depth_test else _ObjectScene([]), visible)
+    bg_depth = background.depth_m.reshape(-1) if background is not None else np.zeros(n, np.float32)
 
+    def in_front(samples: _Samples) -> np.ndarray:
+        if not depth_test:
+            return np.ones(len(samples.index), dtype=bool)
+        behind = bg_depth[samples.index]
+        return (behind <= 0) | (samples.depth < behind)
+
+    visible = in_front(centre)
+    shown = centre.index[visible]  # flat pixels where an object shows
+    covered = np.zeros(n, dtype=bool)
+    covered[shown] = True
+    shadows = (np.zeros(0, dtype=np.int64), np.zeros((0, 3)))
+    if depth_test and background is not None:
+        shadows = _background_shadows(background, lighting, scene, covered)
+
+    # only the pixels that the objects or their shadows change go to linear RGB and back (the
+    # rest is the background's colour as it is: sRGB -> linear -> sRGB returns every 8-bit code)
+    rgb = background.rgb.reshape(-1, 3).copy() if background is not None else np.zeros((n, 3), dtype=np.uint8)
+    if len(shadows[0]):
+        rgb[shadows[0]] = srgb_from_linear(_background_linear_at(background, shadows[0], shadows))
     if supersample == 1:
-        linear = np.where(visible[:, None], centre.color, bg_linear)
+        rgb[shown] = srgb_from_linear(centre.color[visible])
     else:
-        linear = np.zeros((h * w, 3))
+        behind = _background_linear_at(background, pixels, shadows)
+        linear = np.zeros((len(pixels), 3))
         steps = (np.arange(supersample) + 0.5) / supersample - 0.5
         for dy in steps:
             for dx in steps:
                 sub = scene.trace(pixel_rays(intrinsics, (dx, dy)), lighting, pixels)
-                linear += np.where(in_front(sub)[:, None], sub.color, bg_linear)
-        linear /= supersample**2
+                front = in_front(sub)
+                sample = behind.copy()
+                sample[np.searchsorted(pixels, sub.index[front])] = sub.color[front]
+                linear += sample
+        rgb[pixels] = srgb_from_linear(linear / supersample**2)
 
-    object_index = np.where(visible, centre.object_index, -1)
-    id_table = np.array([obj.instance_id for obj in objects] + [0], dtype=np.int32)
-    instance_ids = id_table[object_index]  # -1 picks the trailing 0
-    object_depth = np.where(visible, centre.depth, 0.0).astype(np.float32)
-    composed = np.where(visible, centre.depth, bg_depth).astype(np.float32)
-    counts = np.bincount(instance_ids, minlength=256)
-    handle_counts = np.bincount(instance_ids[centre.handle & visible], minlength=256)
+    def labels(values: np.ndarray, dtype) -> np.ndarray:
+        out = np.zeros((n,) + values.shape[1:], dtype=dtype)
+        out[shown] = values[visible]
+        return out
+
+    id_table = np.array([obj.instance_id for obj in objects], dtype=np.int32)
+    instance_ids = labels(id_table[centre.object_index] if len(objects) else centre.object_index, np.int32)
+    composed = bg_depth.astype(np.float32)  # a copy
+    composed[shown] = centre.depth[visible]
+    counts = np.bincount(instance_ids[shown], minlength=256)
+    handle_counts = np.bincount(instance_ids[shown[centre.handle[visible]]], minlength=256)
     return Rendering(
-        rgb=srgb_from_linear(linear).reshape(h, w, 3),
+        rgb=rgb.reshape(h, w, 3),
         depth_m=composed.reshape(h, w),
-        object_depth_m=object_depth.reshape(h, w),
+        object_depth_m=labels(centre.depth, np.float32).reshape(h, w),
         instance_ids=instance_ids.reshape(h, w),
-        nocs=np.where(visible[:, None], centre.nocs, 0.0).astype(np.float32).reshape(h, w, 3),
-        normals=np.where(visible[:, None], centre.normals, 0.0).astype(np.float32).reshape(h, w, 3),
-        depth_dropout=np.where(visible, centre.dropout, 0.0).astype(np.float32).reshape(h, w),
+        nocs=labels(centre.nocs, np.float32).reshape(h, w, 3),
+        normals=labels(centre.normals, np.float32).reshape(h, w, 3),
+        depth_dropout=labels(centre.dropout, np.float32).reshape(h, w),
         handle_pixels={obj.instance_id: int(handle_counts[obj.instance_id]) for obj in objects if obj.shape.class_id == MUG},
         pixel_counts={obj.instance_id: int(counts[obj.instance_id]) for obj in objects},
     )

@@ -15,6 +15,7 @@ import numpy as np
 from ..geometry import CAMERA_INTRINSICS, Intrinsics, rotation_from_axis_angle
 from .background import Background
 from .materials import Finish, linear_from_hsv
+from .raycasting import cast, new_scene, packed_rays
 from .render import block_visibility, pixel_rays
 from .shading import Light, Lighting, shade, srgb_from_linear
 
@@ -228,26 +229,53 @@ def _lights(rng: np.random.Generator, table_top_z: float) -> tuple[list[tuple[np
     return lights, ambient
 
 
+BOX_TILE_M = 1.0
+"""Box faces are meshed as grids of cells at most this wide. Two triangles per face would do,
+but the room's floor, walls and ceiling are metres wide, and an open3d (Embree) scene of such
+large overlapping triangles makes every ray test most of them: tiles halve the time per ray."""
+
+
+def box_surface(extents: np.ndarray, tile_m: float = BOX_TILE_M) -> tuple[np.ndarray, np.ndarray]:
+    """The surface of a box centred at the origin: (V, 3) vertices and (F, 3) uint32 triangles.
+
+    Each face is a grid of cells no wider than ``tile_m`` along either side.
+    """
+    extents = np.asarray(extents, dtype=np.float64)
+    half = extents / 2.0
+    vertices, triangles, count = [], [], 0
+    for axis in range(3):
+        u, v = [k for k in range(3) if k != axis]
+        nu, nv = (max(1, int(np.ceil(extents[k] / tile_m - 1e-9))) for k in (u, v))
+        grid_u, grid_v = np.meshgrid(np.linspace(-half[u], half[u], nu + 1), np.linspace(-half[v], half[v], nv + 1), indexing="ij")
+        corner = (np.arange(nu)[:, None] * (nv + 1) + np.arange(nv)[None, :]).ravel()
+        cells = np.concatenate([np.stack([corner, corner + nv + 1, corner + nv + 2], axis=1), np.stack([corner, corner + nv + 2, corner + 1], axis=1)])
+        for side in (-1.0, 1.0):
+            face = np.zeros((grid_u.size, 3))
+            face[:, u], face[:, v], face[:, axis] = grid_u.ravel(), grid_v.ravel(), side * half[axis]
+            vertices.append(face)
+            outward = (side > 0) == (axis != 1)  # the cells wind around u x v, which is -y for axis 1
+            triangles.append((cells if outward else cells[:, ::-1]) + count)
+            count += len(face)
+    return np.concatenate(vertices), np.concatenate(triangles).astype(np.uint32)
+
+
 def render_boxes(boxes: list[SceneBox] | tuple[SceneBox, ...], camera_to_world: np.ndarray, intrinsics: Intrinsics, lighting: Lighting) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Raycast scene boxes seen from ``camera_to_world``: (rgb uint8, z-depth, camera-frame normals)."""
     import open3d as o3d
-    import trimesh
 
     world_to_camera = np.linalg.inv(camera_to_world)
-    scene = o3d.t.geometry.RaycastingScene()
-    unit = trimesh.creation.box(extents=[1.0, 1.0, 1.0])
-    unit_vertices = np.asarray(unit.vertices)
-    faces = o3d.core.Tensor(np.asarray(unit.faces, dtype=np.uint32))
+    scene = new_scene()
     for b in boxes:
-        world = (unit_vertices * b.extents) @ b.rotation.T + b.center
+        local, faces = box_surface(b.extents)
+        world = local @ b.rotation.T + b.center
         cam = world @ world_to_camera[:3, :3].T + world_to_camera[:3, 3]
-        scene.add_triangles(o3d.core.Tensor(cam.astype(np.float32)), faces)
+        scene.add_triangles(o3d.core.Tensor(cam.astype(np.float32)), o3d.core.Tensor(faces))
     rays = pixel_rays(intrinsics)
-    result = scene.cast_rays(o3d.core.Tensor(np.concatenate([np.zeros_like(rays), rays], axis=1).astype(np.float32)))
-    t_hit = result["t_hit"].numpy()
+    result = cast(scene, packed_rays(0.0, rays))
+    t_hit = result["t_hit"]
     hit = np.isfinite(t_hit)
-    geometry = np.where(hit, result["geometry_ids"].numpy().astype(np.int64), -1)
-    normals = result["primitive_normals"].numpy().astype(np.float64)
+    geometry = np.where(hit, result["geometry_ids"].astype(np.int64), -1)
+    normals = result["primitive_normals"].astype(np.float64)
     points = np.where(hit, t_hit, 0.0)[:, None] * rays
     normals *= np.where(np.einsum("ij,ij->i", normals, points) > 0, -1.0, 1.0)[:, None]
     linear = np.zeros_like(points)

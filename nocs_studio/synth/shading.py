@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .raycasting import occluded
+
 SHADOW_RAY_OFFSET_M = 5e-4
 """Shadow rays start this far off the surface along its normal, so a surface never shadows itself."""
 
@@ -52,11 +54,48 @@ class Lighting:
         )
 
 
-def srgb_from_linear(linear: np.ndarray) -> np.ndarray:
-    """Linear RGB in [0, 1] (clipped) to 8-bit sRGB."""
+def _srgb_formula(linear: np.ndarray) -> np.ndarray:
+    """The sRGB encoding as 8-bit codes (float64 maths, rounded to the nearest code)."""
     x = np.clip(linear, 0.0, 1.0)
     srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
     return np.round(srgb * 255.0).astype(np.uint8)
+
+
+def _srgb_edges() -> np.ndarray:
+    """(255,) float64: ``edges[k]`` is the smallest linear value that ``_srgb_formula`` codes above k.
+
+    Found by bisection over the bit patterns of positive doubles (ordered like their values),
+    so a table look-up against these edges gives exactly the formula's codes.
+    """
+    lo = np.zeros(255, dtype=np.float64).view(np.int64)  # bit patterns: formula(lo) <= k
+    hi = np.ones(255, dtype=np.float64).view(np.int64)  # formula(hi) > k
+    codes = np.arange(255)
+    while np.any(hi - lo > 1):
+        mid = lo + (hi - lo) // 2
+        above = _srgb_formula(mid.view(np.float64)) > codes
+        hi = np.where(above, mid, hi)
+        lo = np.where(above, lo, mid)
+    return hi.view(np.float64)
+
+
+_SRGB_EDGES = np.append(_srgb_edges(), np.inf)
+_SRGB_CELLS = 4096
+"""The look-up cells over [0, 1]: narrower than the closest two edges (1 / (255 * 12.92) apart,
+at black), so a cell holds at most one edge and one comparison finishes the look-up."""
+_SRGB_CELL_CODE = np.searchsorted(_SRGB_EDGES, np.arange(_SRGB_CELLS + 1) / _SRGB_CELLS, side="right").astype(np.uint8)
+assert np.diff(_SRGB_EDGES[:-1]).min() > 1.0 / _SRGB_CELLS
+
+
+def srgb_from_linear(linear: np.ndarray) -> np.ndarray:
+    """Linear RGB in [0, 1] (clipped; NaN gives 0) to 8-bit sRGB.
+
+    The same codes as the formula (``np.round(255 * srgb(x))``) from a cell table and one
+    comparison with the code's upper edge: ~5x faster than the power function, which was a
+    tenth of a frame's time.
+    """
+    x = np.fmin(np.fmax(linear, 0.0), 1.0)  # fmax/fmin map NaN to the bound, a valid cell
+    code = _SRGB_CELL_CODE[(x * _SRGB_CELLS).astype(np.intp)]
+    return code + (x >= _SRGB_EDGES[code])
 
 
 def _linear_from_srgb_formula(srgb: np.ndarray) -> np.ndarray:
@@ -84,7 +123,7 @@ def ambient_term(normals: np.ndarray, lighting: Lighting) -> np.ndarray:
 def _unit_rows(vectors: np.ndarray) -> np.ndarray:
     """Rows scaled to unit length (zero rows stay zero); einsum-based, ~3x faster than ``np.linalg.norm``."""
     length = np.sqrt(np.einsum("ij,ij->i", vectors, vectors))
-    return vectors / np.maximum(length, 1e-12)[:, None]
+    return vectors / np.maximum(length, vectors.dtype.type(1e-12))[:, None]
 
 
 def light_directions(points: np.ndarray, lighting: Lighting) -> np.ndarray:
@@ -92,27 +131,59 @@ def light_directions(points: np.ndarray, lighting: Lighting) -> np.ndarray:
     return np.stack([_unit_rows(light.position[None, :] - points) for light in lighting.lights])
 
 
-def visibility(scene, points: np.ndarray, normals: np.ndarray, lighting: Lighting) -> np.ndarray:
-    """(L, N) bool: whether each light reaches each point, by shadow rays in an open3d scene.
+def facing_lights(points: np.ndarray, normals: np.ndarray, lighting: Lighting) -> np.ndarray:
+    """(L, N) bool: whether each surface point faces each light (a surface facing away is dark)."""
+    if not lighting.lights:
+        return np.zeros((0, len(points)), dtype=bool)
+    # n . (light - p) = n . light - n . p: one pass over the points for all lights
+    positions = np.array([light.position for light in lighting.lights], dtype=np.float64)
+    return (normals @ positions.T).T > np.einsum("ij,ij->i", normals, points)[None, :]
+
+
+def blocked_lights(scene, points: np.ndarray, normals: np.ndarray, lighting: Lighting, trace: np.ndarray | None = None) -> np.ndarray:
+    """(L, N) bool: the lights that an occluder hides from each point (the shadows cast on it).
+
+    One shadow ray per point and light it faces, all lights in one open3d call; points facing
+    away from a light get no ray (False: they are not in a cast shadow, just turned away):
+    that skips about a third of the rays, which cost more than the rest of the shading.
 
     Args:
         scene: an ``open3d.t.geometry.RaycastingScene`` holding the occluders.
         points: (N, 3) surface points.
         normals: (N, 3) their outward normals (rays start just above the surface).
         lighting: the lights.
+        trace: (L, N) bool, the rays to cast; by default ``facing_lights(points, normals, lighting)``.
     """
-    import open3d as o3d
+    if trace is None:
+        trace = facing_lights(points, normals, lighting)
+    blocked = np.zeros(trace.shape, dtype=bool)
+    if not trace.any():
+        return blocked
+    start = (points + SHADOW_RAY_OFFSET_M * normals).astype(np.float32)
+    chosen = [np.flatnonzero(row) for row in trace]
+    rays = np.empty((sum(len(c) for c in chosen), 6), dtype=np.float32)
+    at = 0
+    for light, points_of in zip(lighting.lights, chosen):  # the rays of each light in one block
+        block = rays[at : at + len(points_of)]
+        block[:, :3] = start[points_of]
+        # directions reach the light at t = 1: anything hit before it casts the shadow
+        np.subtract(light.position.astype(np.float32), block[:, :3], out=block[:, 3:])
+        at += len(points_of)
+    hidden = occluded(scene, rays, tfar=1.0)
+    at = 0
+    for row, points_of in zip(blocked, chosen):
+        row[points_of] = hidden[at : at + len(points_of)]
+        at += len(points_of)
+    return blocked
 
+
+def visibility(scene, points: np.ndarray, normals: np.ndarray, lighting: Lighting) -> np.ndarray:
+    """(L, N) bool: whether each light reaches each point: the surface faces it and no occluder
+    in the open3d ``scene`` blocks its shadow ray (see ``blocked_lights``)."""
     if len(points) == 0:
         return np.ones((len(lighting.lights), 0), dtype=bool)
-    start = points + SHADOW_RAY_OFFSET_M * normals
-    out = np.empty((len(lighting.lights), len(points)), dtype=bool)
-    for i, light in enumerate(lighting.lights):
-        rays = np.concatenate([start, light.position[None, :] - start], axis=1).astype(np.float32)
-        # directions reach the light at t = 1: anything hit before it casts the shadow
-        occluded = scene.test_occlusions(o3d.core.Tensor(rays), tnear=0.0, tfar=1.0).numpy()
-        out[i] = ~occluded
-    return out
+    facing = facing_lights(points, normals, lighting)
+    return facing & ~blocked_lights(scene, points, normals, lighting, facing)
 
 
 def shade(
@@ -134,25 +205,33 @@ def shade(
         shininess: (N,) Blinn-Phong exponent.
         lighting: the lights.
         lit: (L, N) bool light visibility from ``visibility`` (all True: no shadows).
+
+    Returns:
+        float32: the maths runs in float32 (half the memory traffic of float64; its error,
+        ~1e-7, is far below the 8-bit output's 1/255 steps).
     """
+    f32 = np.float32
+    points = np.asarray(points, dtype=f32)
+    normals = np.asarray(normals, dtype=f32)
     view = _unit_rows(-points)
-    diffuse = ambient_term(normals, lighting)
+    diffuse = ambient_term(normals, lighting).astype(f32)
     highlight = np.zeros_like(points)
     # normalised Blinn-Phong: a sharper highlight is brighter, its energy stays similar
-    gain = specular * (shininess + 8.0) / (8.0 * np.pi)
+    gain = (specular * (shininess + 8.0) / (8.0 * np.pi)).astype(f32)
+    shininess = np.asarray(shininess, dtype=f32)
     glossy = gain > 0
     for light, reaches in zip(lighting.lights, lit):
-        to_light = _unit_rows(light.position[None, :] - points)
+        to_light = _unit_rows(light.position.astype(f32)[None, :] - points)
         cos_in = np.einsum("ij,ij->i", normals, to_light)
         on = reaches & (cos_in > 0)
-        diffuse += np.where(on, cos_in, 0.0)[:, None] * light.color[None, :]
+        diffuse += np.where(on, cos_in, f32(0.0))[:, None] * light.color.astype(f32)[None, :]
         sel = np.flatnonzero(on & glossy)  # the highlight only where it can be non-zero
         if len(sel):
             half = _unit_rows(to_light[sel] + view[sel])
-            cos_h = np.clip(np.einsum("ij,ij->i", normals[sel], half), 0.0, 1.0)
+            cos_h = np.clip(np.einsum("ij,ij->i", normals[sel], half), f32(0.0), f32(1.0))
             strength = gain[sel] * np.power(cos_h, shininess[sel]) * cos_in[sel]
-            highlight[sel] += strength[:, None] * light.color[None, :]
-    return albedo * diffuse + highlight
+            highlight[sel] += strength[:, None] * light.color.astype(f32)[None, :]
+    return np.asarray(albedo, dtype=f32) * diffuse + highlight
 
 
 def shadow_ratio(

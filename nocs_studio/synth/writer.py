@@ -96,8 +96,9 @@ def write_model(out_dir: str | Path, split: str, shape: ShapeInstance) -> None:
 
 def _bbox(mask: np.ndarray) -> list[int]:
     """y1, x1, y2, x2 of a mask (exclusive end, as the public code's ``extract_bboxes``)."""
-    rows, cols = np.nonzero(mask)
-    return [int(rows.min()), int(cols.min()), int(rows.max()) + 1, int(cols.max()) + 1]
+    # the occupied rows and columns: two reductions, ~5x faster than listing every pixel
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    return [int(rows[0]), int(cols[0]), int(rows[-1]) + 1, int(cols[-1]) + 1]
 
 
 def frame_ground_truth(frame: SyntheticFrame, image_path: str) -> FrameGroundTruth:
