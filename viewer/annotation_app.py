@@ -46,6 +46,7 @@ from .annotation_panels import (
     review_summary,
 )
 from .annotation_scene import AnnotationScene
+from .serve import local_url
 
 
 def _reported(method):
@@ -218,8 +219,7 @@ class AnnotationApp:
 
     @property
     def url(self) -> str:
-        host = self.server.get_host()
-        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.port}"
+        return local_url(self.server)
 
     @property
     def frame_id(self) -> str:

@@ -9,6 +9,8 @@ from pathlib import Path
 
 from nocs_studio.errors import DataError, NocsError
 
+from .serve import serve_until_stopped
+
 
 def serve_annotation(
     sequence: str | Path,
@@ -60,14 +62,7 @@ def serve_annotation(
     print(f"annotation at {app.url}  (Ctrl-C to stop)", flush=True)
     if ready is not None:
         ready.set()
-    stop_event = stop_event or threading.Event()
-    try:
-        while not stop_event.wait(0.5):
-            pass
-    except KeyboardInterrupt:
-        pass
-    finally:
-        app.stop()
+    serve_until_stopped(app, stop_event)
 
 
 def run_annotate_serve(args: argparse.Namespace) -> int:

@@ -19,6 +19,7 @@ from .object_rows import ObjectRow, object_rows
 from .object_table import ObjectTable
 from .predictions import PredictionSource
 from .scene_panel import ScenePanel
+from .serve import local_url
 from .sources import FrameSource
 
 
@@ -157,8 +158,7 @@ class App:
 
     @property
     def url(self) -> str:
-        host = self.server.get_host()
-        return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.port}"
+        return local_url(self.server)
 
     @property
     def options(self) -> DisplayOptions:

@@ -68,6 +68,17 @@ def run_viewer(
     if getattr(predictions, "unmatched", 0):
         print(f"note: {predictions.unmatched} results match no frame of {source.root}", file=sys.stderr)
     print(f"viewer at {app.url}  (Ctrl-C to stop)", flush=True)
+    serve_until_stopped(app, stop_event)
+
+
+def local_url(server) -> str:
+    """The URL a browser on this machine opens for a viser ``server`` (0.0.0.0 shown as 127.0.0.1)."""
+    host = server.get_host()
+    return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{server.get_port()}"
+
+
+def serve_until_stopped(app, stop_event: threading.Event | None = None) -> None:
+    """Keep serving ``app`` until Ctrl-C or ``stop_event``; then stop it."""
     stop_event = stop_event or threading.Event()
     try:
         while not stop_event.wait(0.5):
