@@ -6,7 +6,9 @@ so the engine's renderer and the label renderer treat them alike:
 - a scan, like the public real models: metric, canonical orientation (y up), centred at its
   bounding box. A scan in millimetres or centimetres (its extent 1000x or 100x the object's box)
   is rescaled with a warning; one that fits no unit is refused with a ``DataError`` naming the file;
-- a template: the CAMERA engine's procedural shape of the class, stretched to the box's extents.
+- a template: the CAMERA engine's procedural shape of the class, stretched to the box's extents
+  (a mug part by part: its round body's diameter is the box's depth, its handle takes the rest of
+  the box's width; a laptop's lid angle can be chosen, as the lid's opening varies per instance).
 
 A mug's handle faces (for per-frame handle visibility) are the template's handle part; on a scan,
 which has no parts, they are the faces beyond the body's radius along +x (the handle's side by the
@@ -24,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from nocs_studio.categories import MUG, class_name
+from nocs_studio.categories import LAPTOP, MUG, class_name
 from nocs_studio.errors import DataError
 
 if TYPE_CHECKING:
@@ -147,19 +149,80 @@ def load_scan(path: str | os.PathLike, *, class_id: int, expected_size_m: np.nda
 
 
 @functools.lru_cache(maxsize=None)
-def _template_shape(class_id: int):
-    """The class's template instance (building it takes seconds; it is the same every time)."""
+def _template_shape(class_id: int, lid_angle_deg: float | None = None):
+    """The class's template instance (building it takes seconds; it is the same every time).
+
+    ``lid_angle_deg`` rebuilds the laptop template with that angle between its base and lid: the
+    lid's opening is the instance's pose of a joint, not its shape, so refinement fits it.
+    """
     from nocs_studio.synth.shapes import make_shape, nth_instance_id
 
-    return make_shape(class_id, nth_instance_id("train", TEMPLATE_INSTANCE))
+    instance_id = nth_instance_id("train", TEMPLATE_INSTANCE)
+    if lid_angle_deg is None or class_id != LAPTOP:
+        return make_shape(class_id, instance_id)
+    from nocs_studio.synth.shapes.catalog import SHAPE_STREAM
+    from nocs_studio.synth.shapes.instance import canonicalise
+    from nocs_studio.synth.shapes.laptop import build_laptop
+
+    rng = np.random.default_rng([SHAPE_STREAM, LAPTOP, instance_id])  # the template's own stream
+    return canonicalise(build_laptop(rng, hinge_angle_deg=float(lid_angle_deg)), class_id=LAPTOP,
+                        instance_id=instance_id, name=class_name(LAPTOP), split="train")
 
 
-def category_template(class_id: int, size_m: np.ndarray) -> ObjectModel:
-    """The class's procedural template stretched to a box of ``size_m`` (3,) metric extents."""
-    base = _template_shape(int(class_id))
+def _stretch_mug(vertices: np.ndarray, handle: np.ndarray, size_m: np.ndarray) -> np.ndarray | None:
+    """A mug template's metric vertices fitted to a box part by part, or None when the box has no room for a handle.
+
+    Stretching the whole mug to the box would keep the template's ratio of handle reach to body
+    diameter, which varies between mugs (measured: a 120 mm box is 78% body on the template, 69%
+    on a generated mug, so a template fitted to the body came out 13% short along x). The body is
+    round, so its diameter is the box's z extent; the handle reaches out along +x over the rest of
+    the box's x extent (its roots, inside the wall, follow the body).
+
+    Args:
+        vertices: (V, 3) the template's metric vertices, box-centred.
+        handle: (V,) bool: the handle's vertices.
+        size_m: (3,) the box to fit.
+    """
+    body = vertices[~handle]
+    lo, hi = body.min(axis=0), body.max(axis=0)
+    diameter, reach = float(size_m[2]), float(size_m[0] - size_m[2])
+    template_reach = float(vertices[:, 0].max() - hi[0])
+    if reach <= 0 or template_reach <= 0:
+        return None
+    centre = (lo + hi) / 2
+    k = diameter / (hi[2] - lo[2])
+    out = np.empty_like(vertices)
+    out[:, [0, 2]] = (vertices[:, [0, 2]] - centre[[0, 2]]) * k
+    beyond = vertices[:, 0] > hi[0]
+    out[beyond, 0] = (hi[0] - centre[0]) * k + (vertices[beyond, 0] - hi[0]) * reach / template_reach
+    y_lo, y_hi = vertices[:, 1].min(), vertices[:, 1].max()
+    out[:, 1] = (vertices[:, 1] - (y_lo + y_hi) / 2) * size_m[1] / (y_hi - y_lo)
+    out[:, 0] -= (out[:, 0].max() + out[:, 0].min()) / 2
+    return out
+
+
+def category_template(class_id: int, size_m: np.ndarray, *, lid_angle_deg: float | None = None) -> ObjectModel:
+    """The class's procedural template fitted to a box of ``size_m`` (3,) metric extents.
+
+    Stretched as a whole, except a mug: its body and handle are fitted separately (``_stretch_mug``).
+
+    Args:
+        class_id: the object's class.
+        size_m: (3,) the box.
+        lid_angle_deg: a laptop's lid angle (degrees between base and lid); None: the template's own.
+    """
+    base = _template_shape(int(class_id), None if lid_angle_deg is None else float(lid_angle_deg))
     size_m = np.asarray(size_m, dtype=np.float64)
-    vertices = np.asarray(base.mesh.vertices) / np.asarray(base.extents) * size_m
-    shape = _shape_from_metric(vertices, np.asarray(base.mesh.faces), class_id=class_id,
-                               name=f"template_{class_name(class_id)}", part_names=base.part_names,
+    faces = np.asarray(base.mesh.faces)
+    vertices = None
+    if int(class_id) == MUG and base.part_faces("handle").any():
+        handle = np.zeros(len(base.mesh.vertices), dtype=bool)
+        handle[faces[base.part_faces("handle")].ravel()] = True
+        vertices = _stretch_mug(base.metric_vertices(), handle, size_m)
+    if vertices is None:
+        vertices = np.asarray(base.mesh.vertices) / np.asarray(base.extents) * size_m
+    name = f"template_{class_name(class_id)}"
+    shape = _shape_from_metric(vertices, faces, class_id=class_id, name=name, part_names=base.part_names,
                                face_parts=base.face_parts)
-    return ObjectModel(shape, size_m.copy(), f"template:{class_name(class_id)}")
+    source = f"template:{class_name(class_id)}"
+    return ObjectModel(shape, np.ptp(vertices, axis=0), source)

@@ -10,7 +10,9 @@ axis and the best fit (most scene points on the model, then the lowest RMS) wins
 Size: a scan knows its size. A template is re-sized from the refined points: along x and z the
 scene points and their closest template points are related by a least-squares scale and offset
 per axis (for a class symmetric about y: the points' radius about the axis instead), the height is the top's height above the support plane (the object stands on it), and
-ICP and the re-sizing alternate a few times. The template's profile is not the object's, which
+ICP and the re-sizing alternate a few times. A mug is re-sized by
+part (``_resize_mug``): its body's diameter and its handle's reach, since the template's ratio
+of the two is not the instance's (measured: 12.6% short along x on a generated mug before). The template's profile is not the object's, which
 limits this (measured: a bottle's diameter along its less-seen axis 5-9% small, its shoulders
 pulling the fit inwards; a round class takes the larger of its two; the points' radius about the
 axis fixes bottles but edge pixels push it outwards on cans, by up to 18%).
@@ -22,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nocs_studio.categories import is_symmetric
+from nocs_studio.categories import MUG, is_symmetric
 from nocs_studio.geometry import make_transform, rotation_about_y, transform_points
 
 from .object_model import ObjectModel, category_template
@@ -95,12 +97,27 @@ def object_points(points: np.ndarray, world_pose: np.ndarray, size_m: np.ndarray
 
 
 def _model_cloud(model: ObjectModel, count: int):
+    """``count`` points sampled on the model (with its face normals), and the part index of each.
+
+    Each part is sampled on its own, in proportion to its area, so that every point knows its part.
+    """
     import open3d as o3d
 
-    mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(model.metric_vertices()),
-                                     o3d.utility.Vector3iVector(model.faces.astype(np.int32)))
-    mesh.compute_triangle_normals()
-    return mesh.sample_points_uniformly(count, use_triangle_normal=True)
+    vertices = o3d.utility.Vector3dVector(model.metric_vertices())
+    faces = model.faces.astype(np.int32)
+    parts = np.asarray(model.shape.face_parts)
+    meshes, areas = [], []
+    for part in np.unique(parts):
+        mesh = o3d.geometry.TriangleMesh(vertices, o3d.utility.Vector3iVector(faces[parts == part]))
+        mesh.compute_triangle_normals()
+        meshes.append((int(part), mesh))
+        areas.append(mesh.get_surface_area())
+    counts = np.maximum(1, np.round(count * np.asarray(areas) / max(sum(areas), 1e-12))).astype(int)
+    cloud, labels = o3d.geometry.PointCloud(), []
+    for (part, mesh), n in zip(meshes, counts):
+        cloud += mesh.sample_points_uniformly(int(n), use_triangle_normal=True)
+        labels.append(np.full(int(n), part, dtype=np.int64))
+    return cloud, np.concatenate(labels)
 
 
 def _icp(source, target, world_pose: np.ndarray, distances: tuple[float, ...]) -> tuple[np.ndarray, float, float]:
@@ -145,6 +162,49 @@ def _resize(local: np.ndarray, model_points: np.ndarray, size_m: np.ndarray, *, 
         factor = float(qa @ (p[:, axis] - p[:, axis].mean())) / spread
         new[axis] *= np.clip(factor, 1 / max_step, max_step)
     return new
+
+
+def _resize_mug(local: np.ndarray, model: ObjectModel, model_points: np.ndarray, model_parts: np.ndarray,
+                size_m: np.ndarray, *, distance_m: float, max_step: float) -> np.ndarray:
+    """New extents of a mug: its body's diameter and its handle's reach, each from its own points.
+
+    The template is fitted part by part (``object_model._stretch_mug``: the body's diameter is the
+    box's z extent, the handle reaches out over the rest of its x extent), so the two are measured
+    apart: the body's points give one scale for both horizontal axes (it is round; the least-squares
+    scale of x and z pooled), the points near the handle the scale of its reach along +x from
+    the body's side. Without enough handle points (the handle unseen) the reach keeps its ratio to
+    the body.
+    """
+    from scipy.spatial import cKDTree
+
+    size = np.asarray(size_m, dtype=np.float64)
+    if "handle" not in model.shape.part_names:
+        return _resize(local, model_points, size, distance_m=distance_m, max_step=max_step)
+    on_handle = model_parts == model.shape.part_names.index("handle")
+    gap, nearest = cKDTree(model_points).query(local, distance_upper_bound=distance_m)
+    close = np.isfinite(gap)
+    if close.sum() < 30:
+        return size
+    p, q = local[close], model_points[nearest[close]]
+    handle = on_handle[nearest[close]]
+
+    def scale(qa: np.ndarray, pa: np.ndarray) -> float:
+        qa, pa = qa - qa.mean(axis=0), pa - pa.mean(axis=0)
+        return float(np.clip(np.sum(qa * pa) / max(float(np.sum(qa * qa)), 1e-12), 1 / max_step, max_step))
+
+    vertices = model.metric_vertices()
+    body_right = float(model_points[~on_handle, 0].max())
+    reach = float(vertices[:, 0].max()) - body_right
+    body = ~handle
+    diameter = size[2] * (scale(q[body][:, [0, 2]], p[body][:, [0, 2]]) if body.sum() >= 30 else 1.0)
+    ratio = diameter / size[2]
+    # the handle's points beyond the body's side: their spread along x against the template's
+    out = handle & (q[:, 0] > body_right)
+    if out.sum() >= 15 and np.ptp(q[out, 0]) > 0.3 * reach:
+        reach *= scale(q[out, 0], p[out, 0])
+    else:
+        reach *= ratio
+    return np.array([diameter + reach, size[1], diameter])
 
 
 def _yaw_hypotheses(world_pose: np.ndarray, size_m: np.ndarray, class_id: int, count: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -208,7 +268,7 @@ def refine_object(
     source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[index]))
     warnings = list(model.warnings) if model is not None else []
     best = None
-    scan_target = _model_cloud(model, settings.model_points) if model is not None else None
+    scan_target = _model_cloud(model, settings.model_points)[0] if model is not None else None
     for pose, size in _yaw_hypotheses(world_pose, size_m, class_id, settings.yaw_hypotheses):
         if model is not None:
             candidate_model, target = model, scan_target
@@ -216,14 +276,18 @@ def refine_object(
         else:
             for _ in range(settings.resize_rounds):
                 candidate_model = category_template(class_id, size)
-                target = _model_cloud(candidate_model, settings.model_points)
+                target, target_parts = _model_cloud(candidate_model, settings.model_points)
                 pose, fitness, rmse = _icp(source, target, pose, settings.distances_m)
                 upright = settings.upright_template and plane is not None
                 if upright:
                     pose = stand_upright(pose, size, plane)
                 local = transform_points(np.linalg.inv(pose), points[index])
-                size = _resize(local, np.asarray(target.points), size, distance_m=settings.distances_m[1],
-                               max_step=settings.max_resize_step)
+                if class_id == MUG:
+                    size = _resize_mug(local, candidate_model, np.asarray(target.points), target_parts, size,
+                                       distance_m=settings.distances_m[1], max_step=settings.max_resize_step)
+                else:
+                    size = _resize(local, np.asarray(target.points), size, distance_m=settings.distances_m[1],
+                                   max_step=settings.max_resize_step)
                 if is_symmetric(class_id):  # round: one diameter, from the better-seen axis (the larger)
                     size[0] = size[2] = max(size[0], size[2])
                 if upright:  # standing on the table, its height is the top's height above its footprint
@@ -232,7 +296,7 @@ def refine_object(
                         heights = plane.height(points[index][footprint])
                         size[1] = float(np.percentile(heights, settings.top_percentile))
             candidate_model = category_template(class_id, size)
-            target = _model_cloud(candidate_model, settings.model_points)
+            target, _ = _model_cloud(candidate_model, settings.model_points)
             pose, fitness, rmse = _icp(source, target, pose, settings.distances_m[-2:])
             if settings.upright_template and plane is not None:
                 pose = stand_upright(pose, size, plane)

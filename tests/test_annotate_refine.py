@@ -9,7 +9,7 @@ from annotate.object_model import category_template, load_scan
 from annotate.reconstruct import reconstruct
 from annotate.refine import refine_object
 from annotate.sequence_eval import truth_objects
-from nocs_studio.categories import CAN, MUG, is_symmetric
+from nocs_studio.categories import CAN, LAPTOP, MUG, is_symmetric
 from nocs_studio.errors import DataError
 from nocs_studio.geometry import make_transform, rotation_about_y, rotation_angle_deg
 from nocs_studio.io.dataset import open_nocs_sequence
@@ -79,6 +79,48 @@ def test_template_is_the_class_shape_stretched_to_the_box():
     # the handle is on +x (the canonical mug convention)
     handle = template.shape.mesh.vertices[template.faces[template.shape.part_faces("handle")]]
     assert handle[..., 0].mean() > 0.2
+
+
+def test_a_mug_template_keeps_its_body_round_and_its_handle_takes_the_rest_of_the_box():
+    for size in ([0.12, 0.09, 0.08], [0.10, 0.11, 0.085], [0.15, 0.10, 0.08]):
+        template = category_template(MUG, np.array(size))
+        vertices = template.metric_vertices()
+        np.testing.assert_allclose(np.ptp(vertices, axis=0), size, atol=1e-9)
+        handle = np.zeros(len(vertices), dtype=bool)
+        handle[template.faces[template.shape.part_faces("handle")].ravel()] = True
+        body = vertices[~handle]
+        # the body is round whatever the box: its diameter is the box's depth, on both axes
+        np.testing.assert_allclose(np.ptp(body[:, 0]), size[2], rtol=1e-6)
+        np.testing.assert_allclose(np.ptp(body[:, 2]), size[2], rtol=1e-6)
+        # the body sits at -x, the handle reaches out to the box's +x face
+        np.testing.assert_allclose(body[:, 0].min(), -size[0] / 2, atol=1e-9)
+        np.testing.assert_allclose(vertices[handle, 0].max(), size[0] / 2, atol=1e-9)
+
+
+def test_a_box_without_room_for_a_handle_stretches_the_mug_whole():
+    template = category_template(MUG, np.array([0.08, 0.09, 0.09]))
+    np.testing.assert_allclose(np.ptp(template.metric_vertices(), axis=0), [0.08, 0.09, 0.09], atol=1e-9)
+
+
+def test_template_refinement_finds_a_mugs_handle_reach(scene):
+    _, rec, truths = scene
+    mug = next(t for t in truths if t.class_id == MUG)
+    # the template's handle-to-body ratio is not this mug's: start from a box a fifth too short along x
+    start_size = mug.size_m * np.array([0.82, 1.0, 0.95])
+    result = refine_object(rec.measured_points, world_pose=mug.world_pose, size_m=start_size, class_id=MUG,
+                           plane=rec.plane)
+    np.testing.assert_allclose(result.size_m, mug.size_m, rtol=0.08)
+    assert np.linalg.norm(result.world_pose[:3, 3] - mug.world_pose[:3, 3]) < 0.006
+
+
+def test_a_laptop_template_opens_its_lid_to_the_angle_asked():
+    size = np.array([0.33, 0.24, 0.24])
+    for angle, lid_leans_back in ((75.0, False), (130.0, True)):
+        vertices = category_template(LAPTOP, size, lid_angle_deg=angle).metric_vertices()
+        np.testing.assert_allclose(np.ptp(vertices, axis=0), size, atol=1e-9)
+        top = vertices[vertices[:, 1] > vertices[:, 1].max() - 0.003]
+        # a lid leaning back past the upright is the box's back (-z); one leaning forward stays inside
+        assert (top[:, 2].min() < -size[2] / 2 + 0.01) == lid_leans_back, angle
 
 
 def _write_mesh(path, vertices, faces):
