@@ -142,3 +142,43 @@ def test_bottles_sometimes_lie_on_their_side_and_still_touch(tabletop, monkeypat
         assert abs(pose.rotation[:, 1] @ normal) < 1e-6  # the bottle's axis lies in the table plane
         heights = transform_points(pose.rt, shape.mesh.vertices) @ normal + offset
         assert abs(heights.min()) < 0.002
+
+
+@pytest.mark.parametrize("lying", [False, True])
+def test_footprint_radius_is_the_turned_meshes_radius_at_every_yaw(lying):
+    from nocs_studio.categories import BOTTLE
+    from nocs_studio.synth import placement
+
+    # placement rules spots out with this yaw-free radius before it turns the mesh: it must be
+    # the radius about the plane normal that the turned mesh has, whatever the yaw and plane
+    shape = make_shape(BOTTLE, 5)
+    normal = np.array([0.1, -0.95, 0.2])
+    normal /= np.linalg.norm(normal)
+    basis = placement._basis_on_plane(normal)
+    expected = placement._footprint_radius(shape, lying)
+    for yaw in np.linspace(0.0, 2.0 * np.pi, 7):
+        c, s = np.cos(yaw), np.sin(yaw)
+        rotation = basis @ np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+        if lying:
+            rotation = rotation @ placement._SIDE
+        metric = shape.scale_m * np.asarray(shape.mesh.vertices) @ rotation.T
+        across = metric - np.outer(metric @ normal, normal)
+        assert np.linalg.norm(across, axis=1).max() == pytest.approx(expected, rel=1e-12)
+    assert (expected != placement._footprint_radius(shape, not lying))  # a bottle is taller than wide
+
+
+def test_placement_draws_the_same_poses_with_and_without_the_early_overlap_test(tabletop, monkeypatch):
+    from nocs_studio.synth import placement
+
+    support = detect_support_plane(tabletop.background, seed=0)
+    shapes = sorted(_shapes() * 2, key=lambda s: -s.scale_m)  # crowded: most spots overlap
+    fast = place_on_plane(shapes, support, K, np.random.default_rng(8))
+    # a footprint radius of zero lets every spot through to the exact test on the turned mesh
+    monkeypatch.setattr(placement, "_footprint_radius", lambda shape, lying: 0.0)
+    slow = place_on_plane(shapes, support, K, np.random.default_rng(8))
+    assert sum(p is not None for p in fast) >= 3 and sum(p is None for p in fast) >= 1
+    for a, b in zip(fast, slow):
+        assert (a is None) == (b is None)
+        if a is not None:
+            np.testing.assert_array_equal(a.rotation, b.rotation)
+            np.testing.assert_array_equal(a.translation, b.translation)

@@ -353,3 +353,41 @@ def test_traced_pixels_hold_every_pixel_that_sees_an_object():
     assert np.all(np.diff(pixels) > 0) and len(pixels) < 0.8 * K.width * K.height
     behind = _place(_cube(), np.eye(3), [0.0, 0.0, 0.05], instance_id=4)  # straddles the camera plane
     assert len(_object_pixels(objects + [behind], K)) == K.width * K.height
+
+
+def test_shade_matches_a_per_point_blinn_phong_reference():
+    from nocs_studio.synth.shading import shade
+
+    rng = np.random.default_rng(6)
+    n = 300
+    points = rng.uniform([-0.5, -0.5, 0.5], [0.5, 0.5, 1.5], size=(n, 3))
+    normals = rng.normal(size=(n, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    normals *= np.where(np.einsum("ij,ij->i", normals, points) > 0, -1.0, 1.0)[:, None]  # facing the camera
+    albedo = rng.uniform(0.0, 1.0, size=(n, 3))
+    specular = np.where(rng.random(n) < 0.5, 0.0, rng.uniform(0.1, 1.0, n))  # matte and glossy points
+    shininess = rng.uniform(2.0, 80.0, n)
+    lights = (Light(np.array([0.5, -2.0, 0.0]), np.array([0.9, 0.8, 0.7])), Light(np.array([-1.0, 0.5, 2.5]), np.array([0.3, 0.4, 0.5])))
+    lighting = Lighting(lights, np.array([0.1, 0.12, 0.15]), UP)
+    lit = rng.random((2, n)) < 0.7  # some points in shadow
+    got = shade(points, normals, albedo, specular, shininess, lighting, lit)
+    expected = np.zeros((n, 3))
+    for i in range(n):
+        p, nrm = points[i], normals[i]
+        view = -p / np.linalg.norm(p)
+        diffuse = (0.75 + 0.25 * nrm @ UP) * lighting.ambient
+        highlight = np.zeros(3)
+        for light, reaches in zip(lights, lit[:, i]):
+            to_light = (light.position - p) / np.linalg.norm(light.position - p)
+            cos_in = nrm @ to_light
+            if not reaches or cos_in <= 0:
+                continue
+            diffuse = diffuse + cos_in * light.color
+            half = (to_light + view) / np.linalg.norm(to_light + view)
+            gain = specular[i] * (shininess[i] + 8.0) / (8.0 * np.pi)
+            highlight += gain * max(nrm @ half, 0.0) ** shininess[i] * cos_in * light.color
+        expected[i] = albedo[i] * diffuse + highlight
+    assert got.dtype == np.float32
+    np.testing.assert_allclose(got, expected, rtol=1e-4, atol=1e-5)
+    matte = shade(points, normals, albedo, np.zeros(n), shininess, lighting, lit)
+    assert np.abs(got - matte).max() > 0.05  # the glossy points have highlights

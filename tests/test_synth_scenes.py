@@ -161,3 +161,37 @@ def test_box_surface_is_a_closed_tiled_box():
     edges = np.linalg.norm(mesh.vertices[mesh.edges_unique[:, 0]] - mesh.vertices[mesh.edges_unique[:, 1]], axis=1)
     assert edges.max() <= np.sqrt(2.0) + 1e-9  # cells of at most 1 m x 1 m (their diagonals)
     assert len(box_surface(np.array([0.3, 0.2, 0.1]))[1]) == 12  # a small box: two triangles a face
+
+
+def _reference_hash(ix, iy, iz, seed):
+    """The lattice hash as specified: 64-bit products, every step masked to 32 bits."""
+    h = (ix.astype(np.int64) * 73856093) ^ (iy.astype(np.int64) * 19349663) ^ (iz.astype(np.int64) * 83492791)
+    h = (h ^ ((int(seed) * 2654435761) & 0xFFFFFFFF)) & 0xFFFFFFFF
+    h = ((h ^ (h >> 16)) * 0x45D9F3B) & 0xFFFFFFFF
+    h = ((h ^ (h >> 16)) * 0x45D9F3B) & 0xFFFFFFFF
+    h ^= h >> 16
+    return (h & 0xFFFFFF).astype(np.float64) / float(0x1000000)
+
+
+def test_texture_noise_equals_the_64_bit_lattice_hash():
+    from nocs_studio.synth.textures import _lattice_hash, value_noise
+
+    # the 32-bit wrapping arithmetic must give the 64-bit masked formula's values exactly,
+    # negative and large lattice coordinates included (the textures of every dataset depend on it)
+    rng = np.random.default_rng(4)
+    ix, iy, iz = (rng.integers(-(2**40), 2**40, size=500) for _ in range(3))
+    for seed in (0, 5, -3, 2**33 + 1):
+        np.testing.assert_array_equal(_lattice_hash(ix, iy, iz, seed), _reference_hash(ix, iy, iz, seed))
+    # value noise at lattice points is the hash there; between them the smoothstep-faded blend
+    points = rng.uniform(-30.0, 30.0, size=(400, 3))
+    frequency = 2.0
+    cell = np.floor(points * frequency)
+    corners = cell.astype(np.int64)
+    np.testing.assert_allclose(value_noise(cell / frequency, frequency, seed=9), _reference_hash(*corners.T, 9), rtol=0, atol=1e-12)
+    f = points * frequency - cell
+    f = f * f * (3.0 - 2.0 * f)
+    expected = np.zeros(len(points))
+    for d in np.ndindex(2, 2, 2):
+        weight = np.prod(np.where(np.array(d) == 1, f, 1.0 - f), axis=1)
+        expected += weight * _reference_hash(*(corners + d).T, 9)
+    np.testing.assert_allclose(value_noise(points, frequency, seed=9), expected, rtol=0, atol=1e-12)

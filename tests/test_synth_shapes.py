@@ -185,3 +185,22 @@ def test_distractor_kinds_all_occur():
     kinds = {make_shape(0, i).name for i in range(60)}
     assert kinds == set(DISTRACTOR_KINDS)
     assert all(make_shape(0, i).class_id == 0 for i in range(5))
+
+
+def test_lathe_names_each_profile_segments_band_of_faces():
+    import trimesh
+
+    from nocs_studio.synth.shapes.parts import lathe
+
+    # a stepped profile: bottom cap, wall, shoulder, top cap; each segment names its faces
+    profile = np.array([[0.0, 0.0], [0.05, 0.0], [0.05, 0.10], [0.03, 0.14], [0.0, 0.14]])
+    names = ["bottom", "wall", "shoulder", "top"]
+    part = lathe(profile, names, sections=12)
+    mesh = trimesh.Trimesh(part.vertices, part.faces, process=True)
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    assert len(part.faces) == 12 * (2 + 2 * (len(profile) - 3))
+    heights = part.vertices[part.faces][:, :, 1]
+    for name, (y0, y1) in zip(names, [(0.0, 0.0), (0.0, 0.10), (0.10, 0.14), (0.14, 0.14)]):
+        faces = part.face_names == name
+        assert faces.sum() == (12 if name in ("bottom", "top") else 24)
+        assert np.allclose(heights[faces].min(), y0) and np.allclose(heights[faces].max(), y1)

@@ -134,13 +134,33 @@ def _basis_on_plane(normal: np.ndarray) -> np.ndarray:
     return np.stack([x, normal, z], axis=1)
 
 
-def resting_rotation(shape: ShapeInstance, normal: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Upright with a random yaw about the plane normal; a bottle or can sometimes on its side."""
-    rotation = _basis_on_plane(normal) @ rotation_about_y(rng.uniform(0.0, 2.0 * np.pi))
+_SIDE = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 deg about z: lying on its side
+_SIDE.setflags(write=False)
+
+
+def resting_rotation(shape: ShapeInstance, normal: np.ndarray, rng: np.random.Generator, *, basis: np.ndarray | None = None) -> np.ndarray:
+    """Upright with a random yaw about the plane normal; a bottle or can sometimes on its side.
+
+    Args:
+        basis: ``_basis_on_plane(normal)`` when the caller has it already (placement draws
+            dozens of rotations per object on one plane; the basis is the same for all).
+    """
+    rotation = (_basis_on_plane(normal) if basis is None else basis) @ rotation_about_y(rng.uniform(0.0, 2.0 * np.pi))
     if rng.random() < LYING_PROBABILITY.get(shape.class_id, 0.0):
-        side = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # 90 deg about z
-        rotation = rotation @ side
+        rotation = rotation @ _SIDE
     return rotation
+
+
+def _footprint_radius(shape: ShapeInstance, lying: bool) -> float:
+    """Radius (metres) of the footprint of ``shape`` resting upright or on its side, any yaw.
+
+    The yaw turns the object about the plane normal, which keeps every vertex's distance from
+    that axis: the radius is the largest distance of a vertex from the object's up axis (y when
+    upright, x when on its side, see ``_SIDE``).
+    """
+    vertices = np.asarray(shape.mesh.vertices, dtype=np.float64)
+    across = vertices[:, [1, 2]] if lying else vertices[:, [0, 2]]
+    return float(shape.scale_m * np.sqrt(np.einsum("ij,ij->i", across, across).max()))
 
 
 def place_on_plane(
@@ -179,14 +199,23 @@ def place_on_plane(
     poses: list[ObjectPose | None] = []
     for shape in shapes:
         pose = None
+        # yaw-free footprint radii, upright and lying, shrunk by far more than rounding: a spot
+        # they rule out is ruled out by the exact radius too, so most of the attempts (those that
+        # overlap an object placed before) end before the mesh is turned
+        bounds = {lying: _footprint_radius(shape, lying) * (1.0 - 1e-9) for lying in (False, True)}
         for _ in range(attempts if len(mask_pixels) else 0):
-            rotation = resting_rotation(shape, normal, rng)
+            rotation = resting_rotation(shape, normal, rng, basis=basis)
+            ray = rays[mask_pixels[int(rng.integers(len(mask_pixels)))]]
+            foot = ray * (-support.plane[3] / (ray @ normal))  # the pixel's ray meets the plane
+            if foot[2] < min_depth_m:
+                continue
+            bound = bounds[bool(rotation[:, 0] @ normal > 0.5)]  # lying: the object's x axis points up
+            if any(float(np.sqrt((foot - c) @ (foot - c))) < bound + r + margin_m - 1e-12 for c, r in placed):
+                continue
             relative = shape.scale_m * np.asarray(shape.mesh.vertices) @ rotation.T
             heights = relative @ normal
             radius = float(np.linalg.norm(relative - np.outer(heights, normal), axis=1).max())
-            ray = rays[mask_pixels[int(rng.integers(len(mask_pixels)))]]
-            foot = ray * (-support.plane[3] / (ray @ normal))  # the pixel's ray meets the plane
-            if foot[2] < min_depth_m or any(np.linalg.norm(foot - c) < radius + r + margin_m for c, r in placed):
+            if any(np.linalg.norm(foot - c) < radius + r + margin_m for c, r in placed):
                 continue
             rim = foot + np.vstack([ring * radius, ring * radius * 0.5])
             u = np.round(intrinsics.fx * rim[:, 0] / rim[:, 2] + intrinsics.cx).astype(int)

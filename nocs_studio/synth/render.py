@@ -144,7 +144,8 @@ class _ObjectScene:
     def trace(self, rays: np.ndarray, lighting: Lighting, pixels: np.ndarray) -> _Samples:
         """Cast camera rays (origin at the camera) through ``pixels`` (ascending flat indices of
         ``rays``) and shade the hits; returns the samples of the rays that hit."""
-        rays = rays[pixels]
+        # np.take for rows: numpy's fancy indexing loops per element, ~4-10x slower on (N, 3)
+        rays = np.take(rays, pixels, axis=0)
         result = cast(self.scene, packed_rays(0.0, rays))
         t_hit = result["t_hit"]
         local = np.flatnonzero(np.isfinite(t_hit))
@@ -152,11 +153,11 @@ class _ObjectScene:
         depth = t_hit[local]
         geometry = result["geometry_ids"][local].astype(np.int64)
         face = result["primitive_ids"][local].astype(np.int64)
-        uv = result["primitive_uvs"][local].astype(np.float64)
-        face_normal = result["primitive_normals"][local].astype(np.float64)
+        uv = np.take(result["primitive_uvs"], local, axis=0).astype(np.float64)
+        face_normal = np.take(result["primitive_normals"], local, axis=0).astype(np.float64)
         bary = np.stack([1.0 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], axis=1)
         obj_index = self._object_of_geometry[geometry]
-        points = depth[:, None].astype(np.float64) * rays[local]
+        points = depth[:, None].astype(np.float64) * np.take(rays, local, axis=0)
 
         k = len(index)
         nocs = np.zeros((k, 3))
@@ -170,12 +171,16 @@ class _ObjectScene:
                 continue
             shape = obj.shape
             f = face[sel]
-            corners = shape.mesh.faces[f]
-            nocs[sel] = np.einsum("nk,nkc->nc", bary[sel], shape.nocs_vertices[corners])
-            n_obj = np.einsum("nk,nkc->nc", bary[sel], shape.corner_normals[f])
+            corners = np.take(np.asarray(shape.mesh.faces), f, axis=0)
+            weights = np.take(bary, sel, axis=0)
+            obj_nocs = np.einsum("nk,nkc->nc", weights, np.take(shape.nocs_vertices, corners, axis=0))
+            nocs[sel] = obj_nocs
+            # float64 before the einsum: the same products and sums, ~10x faster than einsum's
+            # own mixed-type (float32 normals) buffering
+            n_obj = np.einsum("nk,nkc->nc", weights, np.take(shape.corner_normals, f, axis=0).astype(np.float64))
             normals[sel] = n_obj @ obj.pose.rotation.T
             parts = shape.face_parts[f]
-            albedo[sel], specular[sel], shininess[sel], dropout[sel] = obj.material.evaluate(parts, nocs[sel])
+            albedo[sel], specular[sel], shininess[sel], dropout[sel] = obj.material.evaluate(parts, obj_nocs)
             if shape.class_id == MUG:
                 handle[sel] = shape.part_faces("handle")[f]
         normals /= np.maximum(np.sqrt(np.einsum("ij,ij->i", normals, normals)), 1e-12)[:, None]
@@ -302,16 +307,21 @@ def _block_blocked(scene, points: np.ndarray, normals: np.ndarray, lighting: Lig
     # facing may differ at a crease); the others trace the lights they face
     blocks = -(-h // step) * blocks_wide
     lights = len(facing)
+    # column gathers with np.take and scatters one light's row at a time: numpy's fancy
+    # indexing of (L, N) arrays along N loops per element, several times slower
+    share_block, join_block = block[shares], block[joins]
     block_faces = np.zeros((lights, blocks), dtype=bool)
+    want = facing.copy()
     for i in range(lights):
         block_faces[i, block[facing[i]]] = True
-    want = facing.copy()
-    want[:, shares] = block_faces[:, block[shares]]
+        want[i, shares] = block_faces[i, share_block]
     blocked = np.zeros(facing.shape, dtype=bool)
-    blocked[:, traced] = blocked_lights(scene, points[traced], normals[traced], lighting, want[:, traced])
+    found = blocked_lights(scene, np.take(points, traced, axis=0), np.take(normals, traced, axis=0), lighting, np.take(want, traced, axis=1))
     of_block = np.zeros((lights, blocks), dtype=bool)
-    of_block[:, block[shares]] = blocked[:, shares]
-    blocked[:, joins] = of_block[:, block[joins]]
+    for i in range(lights):
+        blocked[i, traced] = found[i]
+        of_block[i, share_block] = blocked[i, shares]
+        blocked[i, joins] = of_block[i, join_block]
     return blocked & facing
 
 
@@ -334,14 +344,14 @@ def _background_shadows(background: Background, lighting: Lighting, scene: _Obje
     rows, cols = np.divmod(receive, w)  # lift only the receivers
     z = depth[receive].astype(np.float64)
     points = np.stack([(cols - intrinsics.cx) * z / intrinsics.fx, (rows - intrinsics.cy) * z / intrinsics.fy, z], axis=1)
-    normals = background.surface_normals().reshape(-1, 3)[receive].astype(np.float64)
+    normals = np.take(background.surface_normals().reshape(-1, 3), receive, axis=0).astype(np.float64)
     facing = facing_lights(points, normals, lighting)
     blocked = _block_blocked(scene.scene, points, normals, lighting, receivers.reshape(h, w), facing, SHADOW_STEP)
     shadowed = np.flatnonzero(blocked.any(axis=0))
     if not len(shadowed):
         return none
     lit = facing[:, shadowed] & ~blocked[:, shadowed]
-    return receive[shadowed], shadow_ratio(points[shadowed], normals[shadowed], lighting, lit)
+    return receive[shadowed], shadow_ratio(np.take(points, shadowed, axis=0), np.take(normals, shadowed, axis=0), lighting, lit)
 
 
 def _background_linear_at(background: Background | None, pixels: np.ndarray, shadows: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
@@ -419,7 +429,7 @@ def render(
     if len(shadows[0]):
         rgb[shadows[0]] = srgb_from_linear(_background_linear_at(background, shadows[0], shadows))
     if supersample == 1:
-        rgb[shown] = srgb_from_linear(centre.color[visible])
+        rgb[shown] = srgb_from_linear(np.compress(visible, centre.color, axis=0))
     else:
         behind = _background_linear_at(background, pixels, shadows)
         linear = np.zeros((len(pixels), 3))
@@ -435,7 +445,7 @@ def render(
 
     def labels(values: np.ndarray, dtype) -> np.ndarray:
         out = np.zeros((n,) + values.shape[1:], dtype=dtype)
-        out[shown] = values[visible]
+        out[shown] = np.compress(visible, values, axis=0)  # ~5x faster than a mask index on rows
         return out
 
     id_table = np.array([obj.instance_id for obj in objects], dtype=np.int32)

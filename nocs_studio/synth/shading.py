@@ -126,6 +126,12 @@ def _unit_rows(vectors: np.ndarray) -> np.ndarray:
     return vectors / np.maximum(length, vectors.dtype.type(1e-12))[:, None]
 
 
+def _unit_columns(vectors: np.ndarray) -> np.ndarray:
+    """``_unit_rows`` of (3, N) column vectors: the same values, computed along N."""
+    length = np.sqrt(vectors[0] * vectors[0] + vectors[1] * vectors[1] + vectors[2] * vectors[2])
+    return vectors / np.maximum(length, vectors.dtype.type(1e-12))
+
+
 def light_directions(points: np.ndarray, lighting: Lighting) -> np.ndarray:
     """(L, N, 3) unit vectors from each point towards each light."""
     return np.stack([_unit_rows(light.position[None, :] - points) for light in lighting.lights])
@@ -138,6 +144,10 @@ def facing_lights(points: np.ndarray, normals: np.ndarray, lighting: Lighting) -
     # n . (light - p) = n . light - n . p: one pass over the points for all lights
     positions = np.array([light.position for light in lighting.lights], dtype=np.float64)
     return (normals @ positions.T).T > np.einsum("ij,ij->i", normals, points)[None, :]
+
+
+_XYZ = np.dtype((np.void, 12))
+"""Three float32s as one item (a ray's origin or direction)."""
 
 
 def blocked_lights(scene, points: np.ndarray, normals: np.ndarray, lighting: Lighting, trace: np.ndarray | None = None) -> np.ndarray:
@@ -162,12 +172,15 @@ def blocked_lights(scene, points: np.ndarray, normals: np.ndarray, lighting: Lig
     start = (points + SHADOW_RAY_OFFSET_M * normals).astype(np.float32)
     chosen = [np.flatnonzero(row) for row in trace]
     rays = np.empty((sum(len(c) for c in chosen), 6), dtype=np.float32)
+    # origin and direction written as whole 12-byte items: ~2x faster than 3-float row slices
+    halves = rays.view(_XYZ)
     at = 0
     for light, points_of in zip(lighting.lights, chosen):  # the rays of each light in one block
-        block = rays[at : at + len(points_of)]
-        block[:, :3] = start[points_of]
+        origins = np.take(start, points_of, axis=0)  # rows: ~4x faster than fancy indexing
         # directions reach the light at t = 1: anything hit before it casts the shadow
-        np.subtract(light.position.astype(np.float32), block[:, :3], out=block[:, 3:])
+        directions = light.position.astype(np.float32) - origins
+        halves[at : at + len(points_of), 0] = origins.view(_XYZ)[:, 0]
+        halves[at : at + len(points_of), 1] = directions.view(_XYZ)[:, 0]
         at += len(points_of)
     hidden = occluded(scene, rays, tfar=1.0)
     at = 0
@@ -213,25 +226,34 @@ def shade(
     f32 = np.float32
     points = np.asarray(points, dtype=f32)
     normals = np.asarray(normals, dtype=f32)
-    view = _unit_rows(-points)
-    diffuse = ambient_term(normals, lighting).astype(f32)
-    highlight = np.zeros_like(points)
+    # the maths runs on (3, N) columns: numpy broadcasts a per-point factor over an (N, 3)
+    # array in loops of 3 elements, ~2x slower overall; every value is the same IEEE float
+    # operation as on rows (the dot products add x, y and z in that order, as einsum does)
+    p, n = np.ascontiguousarray(points.T), np.ascontiguousarray(normals.T)
+    view = _unit_columns(-p)
+    facing_up = normals @ lighting.up  # ``ambient_term``, as columns
+    diffuse = (lighting.ambient[:, None] * (0.75 + 0.25 * facing_up)[None, :]).astype(f32)
+    highlight = np.zeros_like(p)
     # normalised Blinn-Phong: a sharper highlight is brighter, its energy stays similar
     gain = (specular * (shininess + 8.0) / (8.0 * np.pi)).astype(f32)
     shininess = np.asarray(shininess, dtype=f32)
     glossy = gain > 0
     for light, reaches in zip(lighting.lights, lit):
-        to_light = _unit_rows(light.position.astype(f32)[None, :] - points)
-        cos_in = np.einsum("ij,ij->i", normals, to_light)
+        to_light = _unit_columns(light.position.astype(f32)[:, None] - p)
+        cos_in = n[0] * to_light[0] + n[1] * to_light[1] + n[2] * to_light[2]
         on = reaches & (cos_in > 0)
-        diffuse += np.where(on, cos_in, f32(0.0))[:, None] * light.color.astype(f32)[None, :]
+        color = light.color.astype(f32)[:, None]
+        diffuse += color * np.where(on, cos_in, f32(0.0))[None, :]
         sel = np.flatnonzero(on & glossy)  # the highlight only where it can be non-zero
         if len(sel):
-            half = _unit_rows(to_light[sel] + view[sel])
-            cos_h = np.clip(np.einsum("ij,ij->i", normals[sel], half), f32(0.0), f32(1.0))
-            strength = gain[sel] * np.power(cos_h, shininess[sel]) * cos_in[sel]
-            highlight[sel] += strength[:, None] * light.color.astype(f32)[None, :]
-    return np.asarray(albedo, dtype=f32) * diffuse + highlight
+            half = _unit_columns(np.take(to_light, sel, axis=1) + np.take(view, sel, axis=1))
+            n_sel = np.take(n, sel, axis=1)
+            cos_h = np.clip(n_sel[0] * half[0] + n_sel[1] * half[1] + n_sel[2] * half[2], f32(0.0), f32(1.0))
+            # scattered into a full row and added everywhere (+0.0 elsewhere: no change)
+            strength = np.zeros(len(cos_in), dtype=f32)
+            strength[sel] = gain[sel] * np.power(cos_h, shininess[sel]) * cos_in[sel]
+            highlight += color * strength[None, :]
+    return np.ascontiguousarray((np.asarray(albedo, dtype=f32).T * diffuse + highlight).T)
 
 
 def shadow_ratio(

@@ -14,16 +14,33 @@ PATTERNS = ("plain", "stripes", "checker", "noise", "wood", "grid", "speckle")
 
 def _lattice_hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, seed: int) -> np.ndarray:
     """A repeatable pseudo-random value in [0, 1) per integer lattice point (a 32-bit integer mix)."""
-    return _mix((ix.astype(np.int64) * 73856093) ^ (iy.astype(np.int64) * 19349663) ^ (iz.astype(np.int64) * 83492791), seed)
+    return _mix(_axis_term(ix, 73856093) ^ _axis_term(iy, 19349663) ^ _axis_term(iz, 83492791), seed)
+
+
+def _axis_term(i: np.ndarray, prime: int) -> np.ndarray:
+    """``i * prime`` modulo 2**32 as uint32: the mix keeps only the low 32 bits of every step,
+    which wrapping 32-bit arithmetic gives exactly, on half the memory of int64 and without masks."""
+    return np.asarray(i).astype(np.int64).astype(np.uint32) * np.uint32(prime)
+
+
+def _seed_term(seed: int) -> np.uint32:
+    """The 32-bit word that ``_mix`` xors into a hash for ``seed``."""
+    return np.uint32((int(seed) * 2654435761) & 0xFFFFFFFF)
 
 
 def _mix(h: np.ndarray, seed: int) -> np.ndarray:
-    """The second half of ``_lattice_hash``: the seeded 32-bit mix of the combined coordinates."""
-    h = (h ^ ((int(seed) * 2654435761) & 0xFFFFFFFF)) & 0xFFFFFFFF
-    h = ((h ^ (h >> 16)) * 0x45D9F3B) & 0xFFFFFFFF
-    h = ((h ^ (h >> 16)) * 0x45D9F3B) & 0xFFFFFFFF
-    h ^= h >> 16
-    return (h & 0xFFFFFF).astype(np.float64) / float(0x1000000)
+    """The second half of ``_lattice_hash``: the seeded 32-bit mix of the combined (uint32) coordinates."""
+    return _scramble(h ^ _seed_term(seed))
+
+
+def _scramble(h: np.ndarray) -> np.ndarray:
+    """``_mix`` after its seed is xor-ed in: the avalanche steps, as a value in [0, 1)."""
+    h = (h ^ (h >> np.uint32(16))) * np.uint32(0x45D9F3B)
+    h = (h ^ (h >> np.uint32(16))) * np.uint32(0x45D9F3B)
+    h ^= h >> np.uint32(16)
+    value = (h & np.uint32(0xFFFFFF)).astype(np.float64)
+    value *= 2.0**-24  # exactly the division by 2**24 (a power of two)
+    return value
 
 
 def value_noise(points: np.ndarray, frequency: float, *, seed: int = 0, octaves: int = 1) -> np.ndarray:
@@ -38,9 +55,11 @@ def value_noise(points: np.ndarray, frequency: float, *, seed: int = 0, octaves:
         f = f * f * (3.0 - 2.0 * f)
         ix, iy, iz = (cell[:, k].astype(np.int64) for k in range(3))
         # the per-axis terms of the lattice hash, once per side of the cell (not per corner)
-        hx = [(ix + d) * 73856093 for d in (0, 1)]
-        hy = [(iy + d) * 19349663 for d in (0, 1)]
-        hz = [(iz + d) * 83492791 for d in (0, 1)]
+        hx = [_axis_term(ix + d, 73856093) for d in (0, 1)]
+        hy = [_axis_term(iy + d, 19349663) for d in (0, 1)]
+        # the seed is xor-ed into the z terms (2 arrays) instead of into each corner's hash (8)
+        seed_term = _seed_term(seed + octave)
+        hz = [_axis_term(iz + d, 83492791) ^ seed_term for d in (0, 1)]
         value = np.zeros(len(points))
         for dx in (0, 1):
             wx = f[:, 0] if dx else 1.0 - f[:, 0]
@@ -49,7 +68,7 @@ def value_noise(points: np.ndarray, frequency: float, *, seed: int = 0, octaves:
                 hxy = hx[dx] ^ hy[dy]
                 for dz in (0, 1):
                     wz = f[:, 2] if dz else 1.0 - f[:, 2]
-                    value += wxy * wz * _mix(hxy ^ hz[dz], seed + octave)
+                    value += wxy * wz * _scramble(hxy ^ hz[dz])
         weight = 0.5**octave
         total += weight * value
         weight_sum += weight

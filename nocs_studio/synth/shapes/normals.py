@@ -36,11 +36,13 @@ def crease_normals(vertices: np.ndarray, faces: np.ndarray, *, crease_deg: float
     within = np.arange(len(corner_of_pair)) - np.repeat(np.cumsum(per_corner) - per_corner, per_corner)
     neighbour = sorted_faces[first + within]
     own = corner_face[corner_of_pair]
-    bend_ok = np.einsum("ij,ij->i", face_normal[own], face_normal[neighbour]) >= np.cos(np.radians(crease_deg))
-    weight = area2[neighbour] * bend_ok
+    # np.take gathers rows ~10x faster than fancy indexing (numpy loops per element of a row)
+    neighbour_normal = np.take(face_normal, neighbour, axis=0)
+    bend_ok = np.einsum("ij,ij->i", np.take(face_normal, own, axis=0), neighbour_normal) >= np.cos(np.radians(crease_deg))
+    weight = np.take(area2, neighbour) * bend_ok
     normals = np.zeros((len(corner_vertex), 3))
     for k in range(3):
-        normals[:, k] = np.bincount(corner_of_pair, weights=weight * face_normal[neighbour, k], minlength=len(corner_vertex))
+        normals[:, k] = np.bincount(corner_of_pair, weights=weight * neighbour_normal[:, k], minlength=len(corner_vertex))
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     normals = np.where(length > 0, normals / np.maximum(length, 1e-300), face_normal[corner_face])
     return normals.reshape(len(faces), 3, 3)

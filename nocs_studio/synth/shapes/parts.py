@@ -86,19 +86,22 @@ def lathe(profile: np.ndarray, segment_names: list[str] | str, *, sections: int 
     vertices = np.vstack([rings, [[0.0, profile[0, 1], 0.0], [0.0, profile[-1, 1], 0.0]]])
     j = np.arange(sections)
     j_next = (j + 1) % sections
-    faces, face_names = [], []
-    faces.append(np.stack([np.full(sections, bottom), j, j_next], axis=1))
-    face_names += [names[0]] * sections
-    for ring in range(n - 3):
-        a, b = ring * sections + j, ring * sections + j_next
-        c, d = a + sections, b + sections
-        faces.append(np.stack([a, c, b], axis=1))
-        faces.append(np.stack([b, c, d], axis=1))
-        face_names += [names[ring + 1]] * (2 * sections)
+    # per ring band: the triangles (a, c, b) of every section, then (b, c, d); all bands at once
+    base = (np.arange(n - 3) * sections)[:, None]
+    a, b = base + j, base + j_next
+    c, d = a + sections, b + sections
+    bands = np.stack([np.stack([a, c, b], axis=-1), np.stack([b, c, d], axis=-1)], axis=1).reshape(-1, 3)
     last = (n - 3) * sections
-    faces.append(np.stack([np.full(sections, top), last + j_next, last + j], axis=1))
-    face_names += [names[-1]] * sections
-    return Part(vertices, np.vstack(faces).astype(np.int64), np.array(face_names, dtype=object)).outward()
+    faces = np.vstack([
+        np.stack([np.full(sections, bottom), j, j_next], axis=1),
+        bands,
+        np.stack([np.full(sections, top), last + j_next, last + j], axis=1),
+    ])
+    face_names = np.empty(len(faces), dtype=object)
+    face_names[:sections] = names[0]
+    face_names[sections : sections + len(bands)] = np.repeat(np.array(names[1:-1], dtype=object), 2 * sections)
+    face_names[sections + len(bands) :] = names[-1]
+    return Part(vertices, faces.astype(np.int64), face_names).outward()
 
 
 def tube(path: np.ndarray, half_widths: tuple[float, float], name: str, *, sections: int = 16) -> Part:
