@@ -6,8 +6,13 @@ Not a test (pytest does not collect it): how docs/viewer_real275_sequence_gt.png
                                           #    scale=1.0, num_objects=5)
     python tests/e2e/screenshot_sequence.py OUT/real/test/scene_1 docs/viewer_real275_sequence_gt.png 12 1.05 0.7
 
+and docs/viewer_demo_model.png (the shipped checkpoint on the demo sequence)::
+
+    python tests/e2e/screenshot_sequence.py "$(python -c 'from nocs_studio.demo import demo_sequence; print(demo_sequence())')" \
+        docs/viewer_demo_model.png 20 0.9 0.6 nocs_studio/data/models/nocs_cpu.pt
+
 Arguments: scene folder, output PNG, frame, the view's distance back from the objects and its
-height above them (metres, along the world's z up).
+height above them (metres, along the world's z up), and optionally a checkpoint to run.
 """
 import pathlib
 import subprocess
@@ -25,7 +30,12 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--enable-unsafe-swiftshader", "--remote-debugging-port=0"]
 folder, out, frame = sys.argv[1], sys.argv[2], int(sys.argv[3])
-app = App(open_source(folder), port=0, point_budget=120_000, prefetch=0)
+predictions = None
+if len(sys.argv) > 6:
+    from viewer.model_predictions import ModelPredictions
+
+    predictions = ModelPredictions(sys.argv[6], device="cpu")
+app = App(open_source(folder), predictions=predictions, port=0, point_budget=120_000, prefetch=0)
 app.show_frame(frame)
 profile = tempfile.mkdtemp()
 proc = subprocess.Popen(["chromium", *FLAGS, f"--user-data-dir={profile}", "about:blank"],
@@ -39,7 +49,8 @@ page = browser.contexts[0].pages[0]
 page.set_viewport_size({"width": 1400, "height": 860})
 page.goto(app.url)
 page.get_by_role("button", name="Play").wait_for(timeout=30_000)
-page.wait_for_function("() => !!window.__viserMutable?.nodeRefFromName['/scene/camera/gt_0']", polling=50, timeout=30000)
+first_node = "/scene/camera/det_0" if predictions is not None else "/scene/camera/gt_0"
+page.wait_for_function(f"() => !!window.__viserMutable?.nodeRefFromName['{first_node}']", polling=50, timeout=120_000)
 page.screenshot()
 import viser.transforms as vtf
 from viewer.scene_panel import _CAMERA_TO_Z_UP

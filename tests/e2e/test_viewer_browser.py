@@ -108,11 +108,16 @@ def _screen_point(viewer_app, camera_point):
 def test_clicking_a_box_in_3d_selects_it(page, viewer_app, wait_for_node):
     wait_for_node(page, "/scene/camera/det_0_pick")
     assert _wait(lambda: len(viewer_app.server.get_clients()) > 0)
-    time.sleep(0.5)  # let the client report its camera
     laptop = viewer_app.current.predictions.objects[0]
-    u, v = _screen_point(viewer_app, laptop.rt[:3, 3])
-    page.mouse.click(u, v)
-    assert _wait(lambda: viewer_app.options.selected == 0), (u, v)
+    # The client reports its camera asynchronously (late on a loaded machine): project with the
+    # latest report and click again if the first click used a stale camera.
+    for _ in range(3):
+        time.sleep(1.0)
+        u, v = _screen_point(viewer_app, laptop.rt[:3, 3])
+        page.mouse.click(u, v)
+        if _wait(lambda: viewer_app.options.selected == 0, timeout_s=5.0):
+            break
+    assert viewer_app.options.selected == 0, (u, v)
     page.get_by_text("vs GT 0").wait_for(timeout=10_000)
 
 
