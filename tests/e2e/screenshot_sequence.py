@@ -36,6 +36,8 @@ if len(sys.argv) > 6:
 
     predictions = ModelPredictions(sys.argv[6], device="cpu")
 app = App(open_source(folder), predictions=predictions, port=0, point_budget=120_000, prefetch=0)
+if predictions is not None:
+    app.controls.score.value = 0.5  # the confident detections, as a user would look at them
 app.show_frame(frame)
 profile = tempfile.mkdtemp()
 proc = subprocess.Popen(["chromium", *FLAGS, f"--user-data-dir={profile}", "about:blank"],
