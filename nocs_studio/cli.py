@@ -104,7 +104,13 @@ def _cmd_view(args: argparse.Namespace) -> int:
         raise NocsError("give --model or --no-model, not both")
     model = args.model
     if model is None and args.results is None and not args.no_model:
+        from pathlib import Path
+
+        from .errors import DataError
         from .pipeline import default_checkpoint
+
+        if not Path(args.path).exists():  # say what is wrong with the input before the model note
+            raise DataError(args.path, "not found")
 
         model = default_checkpoint()  # the shipped checkpoint, when the package has one
         if model is not None:
