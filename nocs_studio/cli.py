@@ -102,21 +102,15 @@ def _cmd_view(args: argparse.Namespace) -> int:
     run_viewer = _import_run_viewer()
     if args.no_model and args.model is not None:
         raise NocsError("give --model or --no-model, not both")
-    model = args.model
+    model, note = args.model, None
     if model is None and args.results is None and not args.no_model:
-        from pathlib import Path
-
-        from .errors import DataError
         from .pipeline import default_checkpoint
-
-        if not Path(args.path).exists():  # say what is wrong with the input before the model note
-            raise DataError(args.path, "not found")
 
         model = default_checkpoint()  # the shipped checkpoint, when the package has one
         if model is not None:
-            print(f"model: {model} (the shipped checkpoint; --no-model to show the data only)", file=sys.stderr)
+            note = f"model: {model} (the shipped checkpoint; --no-model to show the data only)"
     run_viewer(args.path, results_dir=args.results, model=model, device=args.device, gts_dir=args.gts,
-               host=args.host, port=args.port)
+               host=args.host, port=args.port, model_note=note)
     return 0
 
 

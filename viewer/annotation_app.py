@@ -75,6 +75,15 @@ def _flagged_frame_ids(labels: Labels) -> set[str]:
     return flagged
 
 
+
+def _percent_of(bar):
+    """A ``progress(done, total)`` callback that moves a GUI progress bar (0-100)."""
+
+    def progress(done: int, total: int) -> None:
+        bar.value = 100.0 * done / max(1, total)
+
+    return progress
+
 class AnnotationApp:
     """The annotation mode of one sequence and project.
 
@@ -473,8 +482,7 @@ class AnnotationApp:
             panel.progress.value, panel.progress.visible = 0.0, True
             panel.result.content = f"exporting to `{folder}`..."
 
-            def progress(done: int, total: int) -> None:
-                panel.progress.value = 100.0 * done / max(1, total)
+            progress = _percent_of(panel.progress)
 
             try:
                 summary = self.session.export(Path(folder).expanduser(), progress=progress)
@@ -557,8 +565,7 @@ class AnnotationApp:
             panel.review_progress.value, panel.review_progress.visible = 0.0, True
             panel.review_result.content = f"reviewing {len(self.session.sequence)} frames..."
 
-            def progress(done: int, total: int) -> None:
-                panel.review_progress.value = 100.0 * done / max(1, total)
+            progress = _percent_of(panel.review_progress)
 
             before = self.store.labels
             try:

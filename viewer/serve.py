@@ -22,6 +22,7 @@ def run_viewer(
     host: str = "127.0.0.1",
     port: int = 8080,
     stop_event: threading.Event | None = None,
+    model_note: str | None = None,
 ) -> None:
     """Serve the viewer for ``path`` until Ctrl-C (or ``stop_event`` is set).
 
@@ -38,12 +39,15 @@ def run_viewer(
         host: interface to bind.
         port: port (0: a free one).
         stop_event: serve until it is set (tests); Ctrl-C otherwise.
+        model_note: a line for the terminal once ``path`` has opened (e.g. why this model runs).
     """
     if results_dir is not None and model is not None:
         raise DataError(model, "give --model or --results, not both")
     if model is not None and not Path(model).is_file():
         raise DataError(model, "checkpoint not found" if not Path(model).exists() else "is not a file")
     source = open_source(path, gts_dir=gts_dir)
+    if model_note is not None:
+        print(model_note, file=sys.stderr)
     predictions = ResultsPredictions(results_dir, source.frame_ids) if results_dir is not None else None
     if model is not None:
         from .model_predictions import ModelPredictions

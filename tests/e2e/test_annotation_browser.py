@@ -15,17 +15,13 @@ from annotate.sequence_eval import _interior_pixel, truth_objects
 from nocs_studio.categories import MUG
 from nocs_studio.geometry import backproject, transform_points
 from nocs_studio.io.dataset import open_nocs_dataset, open_nocs_sequence
+from polling import wait_until  # tests/e2e/polling.py
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
 def _wait(predicate, timeout_s=20.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
+    return wait_until(predicate, timeout_s)
 
 
 @pytest.fixture()

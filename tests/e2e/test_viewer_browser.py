@@ -9,17 +9,13 @@ import numpy as np
 import pytest
 
 from nocs_studio.categories import CLASS_COLORS
+from polling import wait_until  # tests/e2e/polling.py
 
 pytestmark = pytest.mark.browser
 
 
 def _wait(predicate, timeout_s=10.0):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
+    return wait_until(predicate, timeout_s)
 
 
 def test_page_loads_with_controls_and_status(page, viewer_app):
