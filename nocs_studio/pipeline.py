@@ -29,6 +29,13 @@ def default_checkpoint() -> Path | None:
     return SHIPPED_CHECKPOINT if SHIPPED_CHECKPOINT.is_file() else None
 
 
+PREDICTED_NOCS_FIT = {"scale_estimate": "inverse", "extent_percentile": 100.0}
+"""``fit_similarity`` options for a network's NOCS maps (``Predictor``'s defaults). Its values are
+noisy, which shrinks Umeyama's least-squares scale (the inverse fit's is unbiased), and pulled
+towards the object's centre at its silhouette, where the box's extremes are (the maximum over the
+inliers, as the 2019 pipeline takes, rather than a percentile). On the 60 validation frames with
+the session-2 checkpoint (exact protocol): 3D50 43.7 -> 49.8, 3D75 2.6 -> 4.7, rotations unchanged."""
+
 MIN_FIT_POINTS = 8
 """Fewer mask pixels with depth than this are not fitted (a handful of pixels gives no pose)."""
 
@@ -139,20 +146,23 @@ class Predictor:
         min_score: detections scoring lower are dropped inside the network, before its mask and
             NOCS heads and the fitting (0 keeps all the network returns, which is what the AP
             evaluation wants; a viewer may prefer 0.5).
-        fit_options: extra keyword options of ``fit_similarity``.
+        fit_options: keyword options of ``fit_similarity``, over ``PREDICTED_NOCS_FIT``.
     """
 
     def __init__(self, model, *, device: str = "auto", batch_size: int = 2, seed: int = 0,
                  min_score: float = 0.0, fit_options: dict | None = None):
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
+        from .runtime import keep_freed_memory
+
+        keep_freed_memory()  # per-frame arrays would be page-faulted in again on every frame
         self.min_score = float(min_score)
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
         self.config = model.config
         self.batch_size = int(batch_size)
         self.seed = int(seed)
-        self.fit_options = dict(fit_options or {})
+        self.fit_options = {**PREDICTED_NOCS_FIT, **(fit_options or {})}
 
     @classmethod
     def load(cls, checkpoint: str | os.PathLike, *, device: str = "auto", preset: str | None = None,

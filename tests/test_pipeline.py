@@ -169,7 +169,7 @@ def test_detections_keep_crops_and_expand_the_full_maps_on_demand():
     assert detection.nocs_map.dtype == np.float32 and detection.mask.dtype == bool
     assert detection.mask is detection.mask  # expanded once
     rng = np.random.default_rng(predictor.seed)  # Predictor.fit: one generator per frame, seeded
-    full_pose, _ = fit_nocs_pose(CAMERA, mask, nocs, depth, K_SMALL, rng=rng)
+    full_pose, _ = fit_nocs_pose(CAMERA, mask, nocs, depth, K_SMALL, rng=rng, fit_options=predictor.fit_options)
     np.testing.assert_array_equal(detection.pose.rt, full_pose.rt)
     with pytest.raises(AttributeError, match="immutable"):
         detection.score = 1.0

@@ -245,6 +245,34 @@ def test_adaptive_stopping_draws_more_hypotheses_for_more_outliers():
     assert capped.iterations == 25
 
 
+def test_inverse_scale_is_unbiased_under_nocs_noise_where_umeyamas_shrinks():
+    # A network's NOCS values are noisy: least squares in the depth space treats them as exact and
+    # shrinks the scale by var(true) / var(noisy); the inverse fit's scale does not.
+    umeyama_errors, inverse_errors = [], []
+    for problem in _problems(30, 6, outlier_ratio=0.2, nocs_noise=0.03):
+        plain = fit_similarity(problem.nocs, problem.points, rng=0)
+        inverse = fit_similarity(problem.nocs, problem.points, rng=0, scale_estimate="inverse")
+        np.testing.assert_array_equal(inverse.rotation, plain.rotation)  # same inliers, same rotation
+        umeyama_errors.append(fit_errors(plain, problem)[2])
+        inverse_errors.append(fit_errors(inverse, problem)[2])
+    assert np.mean(umeyama_errors) < -1.5  # percent
+    assert abs(np.mean(inverse_errors)) < 0.5
+    clean = _problems(31, 1, outlier_ratio=0.2)[0]  # and exact NOCS values give the true scale either way
+    _assert_accurate(fit_similarity(clean.nocs, clean.points, scale_estimate="inverse"), clean, deg=0.5, mm=2.0, pct=1.0)
+
+
+def test_large_objects_refit_on_a_draw_and_classify_every_point():
+    problem = make_box_problem(np.random.default_rng(32), n_points=20000, outlier_ratio=0.3)
+    fit = fit_similarity(problem.nocs, problem.points, rng=0, refit_points=2000)
+    every = fit_similarity(problem.nocs, problem.points, rng=0, refit_points=10**6)
+    _assert_accurate(fit, problem, deg=0.5, mm=2.0, pct=1.0)
+    assert fit.inliers.shape == (20000,)
+    assert np.mean(fit.inliers[~problem.outliers]) >= 0.99 and np.mean(fit.inliers[problem.outliers]) <= 0.025
+    assert fit.inlier_ratio == pytest.approx(fit.inliers.mean())
+    assert rotation_angle_deg(fit.rotation, every.rotation) < 0.1
+    assert fit.scale == pytest.approx(every.scale, rel=2e-3)
+
+
 def test_fit_is_deterministic_for_a_seed():
     problem = _problems(17, 1, outlier_ratio=0.5)[0]
     first = fit_similarity(problem.nocs, problem.points, rng=5)

@@ -15,7 +15,7 @@ from nocs_studio.cli import main
 from nocs_studio.errors import DataError
 from nocs_studio.train.augment import adjust_colour, rotate_sample
 from nocs_studio.train.config import SourceSpec, Stage, TrainConfig, train_config
-from nocs_studio.train.curves import read_validation_curve
+from nocs_studio.train.curves import chained_validation_curve, plot_learning_curve, read_validation_curve
 from nocs_studio.train.data import MixedSources, StepSampler, source_weights
 from nocs_studio.train.schedule import is_trainable, learning_rate, stage_at
 
@@ -242,3 +242,18 @@ def test_initial_weights_from_checkpoints_and_torchvision_files(tmp_path):
     (tmp_path / "junk.pth").write_bytes(b"junk")
     with pytest.raises(DataError, match="junk.pth"):
         load_initial_weights(fresh, tmp_path / "junk.pth")
+
+
+def test_a_continued_run_extends_the_learning_curve(tmp_path):
+    def log(path, lines):
+        path.write_text("".join(json.dumps(line) + "\n" for line in lines), encoding="utf-8")
+        return path
+
+    first = log(tmp_path / "a.jsonl", [{"step": 500, "event": "val", "3D50": 10.0}, {"step": 1000, "loss": 1.0},
+                                       {"step": 1000, "event": "val", "3D50": 20.0}])
+    second = log(tmp_path / "b.jsonl", [{"step": 0, "event": "start"}, {"step": 500, "event": "val", "3D50": 30.0},
+                                        {"step": 600, "loss": 0.5}])
+    curve, starts = chained_validation_curve([first, second])
+    assert curve["3D50"] == [(500, 10.0), (1000, 20.0), (1500, 30.0)] and starts == [0, 1000]
+    png = plot_learning_curve([first, second], tmp_path / "curve.png")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

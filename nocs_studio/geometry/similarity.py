@@ -25,11 +25,16 @@ The RANSAC, in order:
    by a stacked Umeyama, scored preemptively with a truncated-quadratic (MSAC) cost on a fixed
    random subset of the points. After each batch the number of hypotheses needed is updated with
    ``log(1 - confidence) / log(1 - w^k)`` from the best inlier ratio ``w`` seen on the subset.
-4. Local optimisation (LO-RANSAC style): classify all points by the best hypothesis, refit on the
+4. Local optimisation (LO-RANSAC style): classify the points by the best hypothesis, refit on the
    inliers with the weighted Umeyama and re-classify, a few times, until the set stops changing.
-5. Extents: ``2 * percentile(|nocs - 0.5|)`` over the inliers, per axis. Centred on 0.5 because the
-   NOCS box is centred there by construction, so the half of the object that the camera never sees
-   is not needed; a percentile rather than the maximum so that a few stray inliers do not grow it.
+   Objects close to the camera have tens of thousands of pixels, far more than a least-squares
+   fit of 7 parameters needs, so these rounds use a random draw of about ``refit_points`` of them
+   when there are more than twice as many; the final pose then classifies every point once, which
+   gives the reported inliers.
+5. Extents: ``2 * percentile(|nocs - 0.5|)`` over the inliers of the refit, per axis. Centred on
+   0.5 because the NOCS box is centred there by construction, so the half of the object that the
+   camera never sees is not needed; a percentile rather than the maximum so that a few stray
+   inliers do not grow it.
 
 Degenerate sets (coincident or (near-)collinear NOCS values or depth points) make every hypothesis
 or the inliers' refit degenerate, so they cannot produce a fit; the precise reason is diagnosed
@@ -38,12 +43,14 @@ only on that failure path, which keeps the checks off the time of every good fit
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
+from ..runtime import one_blas_thread
 from .pose import ObjectPose
 
 DEFAULT_SEED = 0
@@ -73,7 +80,8 @@ class SimilarityFit:
         translation: (3,) metres, the camera position of NOCS (0.5, 0.5, 0.5).
         scale: metres per NOCS unit (the object's bounding-box diagonal).
         extents: (3,) NOCS box extents from the inliers (robust percentile of ``|nocs - 0.5|``).
-        inliers: (N,) bool, the correspondences the final refit used.
+        inliers: (N,) bool, the correspondences the final refit used (after a refit on a draw of
+            the points: all those within the threshold of the final pose).
         inlier_ratio: fraction of the correspondences (those with positive weight, if weighted)
             that are inliers.
         rms_residual_m: RMS 3D residual of the inliers after the final refit, metres.
@@ -407,6 +415,39 @@ class _Refit(NamedTuple):
         return cls(rotation, translation, scale, sv, r2, in_src_t)
 
 
+SCALE_ESTIMATES = ("umeyama", "inverse")
+
+
+def _inverse_scale(in_src_t: np.ndarray, in_dst_t: np.ndarray, w: np.ndarray | None, rotation: np.ndarray,
+                   umeyama_scale: float) -> tuple[float, np.ndarray]:
+    """Scale and translation of the inverse fit (points -> NOCS), inverted: ``var(dst) / tr(DS)``.
+
+    Umeyama's ``tr(DS) / var(src)`` minimises the residuals in the points' space and so treats the
+    NOCS values as exact: noise on them inflates ``var(src)`` and shrinks the scale by
+    ``var(true NOCS) / var(noisy NOCS)`` (regression dilution). The cross term ``tr(DS)`` does not
+    grow with noise that is independent of the points, so ``var(dst) / tr(DS)`` is unbiased when
+    the NOCS values carry the noise (a network's) and the depth points little (millimetres).
+    The rotation is the same in both directions; ``tr(DS) = umeyama_scale * var(src)``.
+    """
+    w = np.full(in_src_t.shape[1], 1.0 / in_src_t.shape[1]) if w is None else w / w.sum()
+    mu_src, mu_dst = in_src_t @ w, in_dst_t @ w
+    src_c, dst_c = in_src_t - mu_src[:, None], in_dst_t - mu_dst[:, None]
+    var_src = float(np.einsum("ij,ij,j->", src_c, src_c, w))
+    var_dst = float(np.einsum("ij,ij,j->", dst_c, dst_c, w))
+    scale = var_dst / (umeyama_scale * var_src)
+    return scale, mu_dst - scale * (rotation @ mu_src)
+
+
+def _on_one_blas_thread(fit):
+    """Run ``fit`` with numpy's BLAS on one thread (``nocs_studio.runtime``: its products are tiny)."""
+    @functools.wraps(fit)
+    def on_one_thread(*args, **kwargs):
+        with one_blas_thread():
+            return fit(*args, **kwargs)
+    return on_one_thread
+
+
+@_on_one_blas_thread
 def fit_similarity(
     nocs: np.ndarray,
     points: np.ndarray,
@@ -421,6 +462,8 @@ def fit_similarity(
     batch_size: int = 20,
     scoring_points: int = 192,
     refits: int = 4,
+    refit_points: int = 4096,
+    scale_estimate: str = "umeyama",
     extent_percentile: float = 98.0,
     min_inlier_ratio: float = 0.1,
 ) -> SimilarityFit:
@@ -446,6 +489,12 @@ def fit_similarity(
         batch_size: hypotheses solved and scored together.
         scoring_points: size of the random subset used for preemptive scoring.
         refits: most refit / re-classify rounds on the inliers.
+        refit_points: with more than twice this many points, the refit rounds use a random
+            draw of about this many; the final pose classifies all of them.
+        scale_estimate: ``umeyama`` (least squares in the points' space, exact NOCS values) or
+            ``inverse`` (of the inverse fit: unbiased when the NOCS values are noisy, as a
+            network's are; see ``_inverse_scale``), for the final pose; the RANSAC and the
+            refits use Umeyama's either way, so the inliers and the rotation do not depend on it.
         extent_percentile: percentile of ``|nocs - 0.5|`` over the inliers giving half-extents.
         min_inlier_ratio: fewer inliers than this fraction of the (positive-weight) points, or
             fewer than 4, raises ``FitError``.
@@ -457,9 +506,11 @@ def fit_similarity(
         FitError: on degenerate input or when no hypothesis explains enough of the points.
     """
     nocs, points, weights = _validated_inputs(nocs, points, weights)
-    if sample_size < 3 or max_iterations < 1 or batch_size < 1:
-        raise ValueError(f"need sample_size >= 3, max_iterations >= 1 and batch_size >= 1, "
-                         f"got {sample_size}, {max_iterations} and {batch_size}")
+    if scale_estimate not in SCALE_ESTIMATES:
+        raise ValueError(f"scale_estimate must be one of {SCALE_ESTIMATES}, got {scale_estimate!r}")
+    if sample_size < 3 or max_iterations < 1 or batch_size < 1 or refit_points < 4:
+        raise ValueError(f"need sample_size >= 3, max_iterations >= 1, batch_size >= 1 and refit_points >= 4, "
+                         f"got {sample_size}, {max_iterations}, {batch_size} and {refit_points}")
     gen = _as_generator(rng)
     n_total = nocs.shape[0]
     keep_mask = None
@@ -499,16 +550,22 @@ def fit_similarity(
     )
     if best_sr is None:
         _raise_degenerate(src, points, "every sampled hypothesis was degenerate")
+    all_src_t, all_dst_t = src_t, dst_t
+    if n > 2 * refit_points:
+        pick = gen.random(n) < refit_points / n  # about refit_points of them, in one O(n) pass
+        src_t, dst_t = np.compress(pick, src_t, axis=1), np.compress(pick, dst_t, axis=1)
+        weights = None if weights is None else weights[pick]
+    n_fit = src_t.shape[1]
     inliers = _squared_residuals(best_sr[None], best_t[None], src_t, dst_t)[0] <= thr2
 
-    min_inliers = max(4, int(math.ceil(min_inlier_ratio * n)))
+    min_inliers = max(4, int(math.ceil(min_inlier_ratio * n_fit)))
     rounds = max(1, refits)
     for round_index in range(rounds):
         n_in = int(np.count_nonzero(inliers))
         if n_in < min_inliers:
             _raise_degenerate(
                 src, points,
-                f"only {n_in} of {n} correspondences agree with any hypothesis (need {min_inliers}, "
+                f"only {n_in} of {n_fit} correspondences agree with any hypothesis (need {min_inliers}, "
                 f"threshold {threshold_m * 1000:.3g} mm): NOCS and depth do not match",
             )
         refit = _Refit.on(inliers, src_t, dst_t, weights)
@@ -522,10 +579,20 @@ def fit_similarity(
         )
 
     rotation, translation, scale = refit.rotation, refit.translation, refit.scale
+    if scale_estimate == "inverse":
+        in_weights = None if weights is None else weights[inliers]
+        scale, translation = _inverse_scale(refit.in_src_t, np.compress(inliers, dst_t, axis=1), in_weights,
+                                            rotation, scale)
+        refit = refit._replace(r2=_squared_residuals((scale * rotation)[None], translation[None], src_t, dst_t)[0])
     half = np.abs(refit.in_src_t)
     k = min(n_in - 1, int(round(extent_percentile / 100.0 * (n_in - 1))))
     extents = 2.0 * np.partition(half, k, axis=1)[:, k]
-    rms = math.sqrt(float(refit.r2 @ inliers) / n_in)
+    r2 = refit.r2
+    if n_fit < n:  # the refits saw a draw: the final pose classifies every point
+        r2 = _squared_residuals((scale * rotation)[None], translation[None], all_src_t, all_dst_t)[0]
+        inliers = r2 <= thr2
+        n_in = int(np.count_nonzero(inliers))
+    rms = math.sqrt(float(r2 @ inliers) / n_in)
     if keep_mask is not None:
         full = np.zeros(n_total, bool)
         full[keep_mask] = inliers

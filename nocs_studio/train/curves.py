@@ -1,9 +1,16 @@
-"""The learning curve: validation mAP against training steps, read from the JSONL training log."""
+"""The learning curve: validation mAP against training steps, read from the JSONL training log.
+
+A run started from another run's weights (``--init-weights``) continues that run's curve: given
+several logs, each one's steps count on from the last step of the one before, and a dashed line
+marks where it starts. ``python -m nocs_studio.train.curves LOG [LOG ...] OUT.png`` draws them.
+"""
 
 from __future__ import annotations
 
 import json
 import os
+import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from .validate import VAL_METRICS
@@ -23,8 +30,28 @@ def read_validation_curve(log_path: str | os.PathLike) -> dict[str, list[tuple[i
     return curve
 
 
-def plot_learning_curve(log_path: str | os.PathLike, png_path: str | os.PathLike) -> Path:
-    """Write the validation mAP curves of a training log as a PNG (atomically); returns its path."""
+def _last_step(log_path: str | os.PathLike) -> int:
+    steps = [int(json.loads(line).get("step", 0)) for line in Path(log_path).read_text(encoding="utf-8").splitlines()
+             if line.strip()]
+    return max(steps, default=0)
+
+
+def chained_validation_curve(log_paths: Sequence[str | os.PathLike]) -> tuple[dict[str, list[tuple[int, float]]], list[int]]:
+    """``read_validation_curve`` of runs that continue each other, and the step where each starts."""
+    curve: dict[str, list[tuple[int, float]]] = {key: [] for key in VAL_METRICS}
+    starts, offset = [], 0
+    for log in log_paths:
+        for key, points in read_validation_curve(log).items():
+            curve[key].extend((offset + step, value) for step, value in points)
+        starts.append(offset)
+        offset += _last_step(log)
+    return curve, starts
+
+
+def plot_learning_curve(log_paths: str | os.PathLike | Sequence[str | os.PathLike],
+                        png_path: str | os.PathLike) -> Path:
+    """Write the validation mAP curves of one training log, or of runs that continue each other
+    (see the module docstring), as a PNG (atomically); returns its path."""
     import io
 
     import matplotlib
@@ -34,20 +61,29 @@ def plot_learning_curve(log_path: str | os.PathLike, png_path: str | os.PathLike
 
     from ..io.atomic import atomic_write_bytes
 
-    curve = read_validation_curve(log_path)
+    logs = [log_paths] if isinstance(log_paths, (str, os.PathLike)) else list(log_paths)
+    curve, starts = chained_validation_curve(logs)
     figure = Figure(figsize=(6, 4), dpi=100)
     ax = figure.add_subplot()
     for key, points in curve.items():
         if points:
             steps, values = zip(*points)
             ax.plot(steps, values, marker="o", markersize=3, label=key)
+    for start in starts[1:]:
+        ax.axvline(start, color="grey", linestyle="--", linewidth=1)
     ax.set_xlabel("training step")
     ax.set_ylabel("validation mAP (%)")
     ax.set_ylim(0, 100)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left")
-    ax.set_title("learning curve")
+    ax.set_title("learning curve" if len(logs) == 1 else f"learning curve ({len(logs)} runs, each from the last one's weights)")
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", bbox_inches="tight")
     atomic_write_bytes(png_path, buffer.getvalue())
     return Path(png_path)
+
+
+if __name__ == "__main__":
+    if len(sys.argv) < 3:
+        sys.exit("usage: python -m nocs_studio.train.curves LOG [LOG ...] OUT.png")
+    print(plot_learning_curve(sys.argv[1:-1], sys.argv[-1]))
