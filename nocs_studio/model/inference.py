@@ -133,6 +133,26 @@ def _detections_on_network_grids(model: torch.nn.Module, images: list[torch.Tens
     return detections, batch.image_sizes
 
 
+def _crops_on_host(mask_crops, nocs_crops, mask_threshold: float) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """The crops as numpy: (h, w) bool masks and (h, w, 3) float32 NOCS maps.
+
+    On a CPU each crop converts on its own (numpy shares the tensor's memory); on a GPU all go in
+    one device-to-host copy, not two per detection (each copy is a sync).
+    """
+    if not mask_crops or mask_crops[0].device.type == "cpu":
+        return ([(m[0] > mask_threshold).numpy() for m in mask_crops],
+                [n.permute(1, 2, 0).float().contiguous().numpy() for n in nocs_crops])
+    flat = torch.cat([torch.cat([(m[0] > mask_threshold).flatten().to(n.dtype), n.permute(1, 2, 0).flatten()])
+                      for m, n in zip(mask_crops, nocs_crops)]).float().cpu().numpy()
+    masks, maps, start = [], [], 0
+    for m in mask_crops:
+        h, w = m.shape[-2:]
+        masks.append(flat[start:start + h * w].reshape(h, w) > 0.5)
+        maps.append(flat[start + h * w:start + 4 * h * w].reshape(h, w, 3))
+        start += 4 * h * w
+    return masks, maps
+
+
 def _image_prediction(result: dict, net_size, size: tuple[int, int], *, paste_threshold: float,
                       mask_threshold: float) -> ImagePrediction:
     """Paste one image's RoI grids onto their windows (as ``NocsTransform.postprocess`` does on the image)."""
@@ -144,17 +164,10 @@ def _image_prediction(result: dict, net_size, size: tuple[int, int], *, paste_th
     mask_crops = paste_crops(mask_grid, roi_boxes, regions, scale_xy=scale_xy)
     nocs_crops = paste_nocs_crops(nocs_grid, mask_grid, roi_boxes, regions, scale_xy=scale_xy,
                                   mask_threshold=paste_threshold, pasted_masks=mask_crops)
-    # One device-to-host copy for all the crops (not two per detection: each is a sync on a GPU).
-    flat = torch.cat([torch.cat([(m[0] > mask_threshold).flatten().to(n.dtype), n.permute(1, 2, 0).flatten()])
-                      for m, n in zip(mask_crops, nocs_crops)]) if mask_crops else torch.zeros(0)
-    flat = flat.float().cpu().numpy()
-    crops, start = [], 0
-    for region, mask_crop in zip(regions, mask_crops):
-        h, w = mask_crop.shape[-2:]
-        mask = flat[start:start + h * w].reshape(h, w) > 0.5
-        nocs = flat[start + h * w:start + 4 * h * w].reshape(h, w, 3).copy()
-        start += 4 * h * w
-        nocs[~mask] = 0.0  # already so at the model's threshold; a stricter one trims further
+    crops = []
+    for region, mask, nocs in zip(regions, *_crops_on_host(mask_crops, nocs_crops, mask_threshold)):
+        if mask_threshold > paste_threshold:
+            nocs[~mask] = 0.0  # the paste zeroed the rest at the model's threshold; a stricter one trims further
         crops.append(InstanceCrop((region[0], region[2]) if region is not None else (0, 0), size, mask, nocs))
     boxes = resize_boxes(roi_boxes, net_size, size)  # what GeneralizedRCNNTransform.postprocess returns
     return ImagePrediction(
