@@ -10,16 +10,12 @@ iterations): a pessimistic figure. ``at_object_count`` times the same frame with
 set to the frame's number of objects, the count a trained network that finds each object once
 returns; its fits still run on garbage NOCS maps, so it is pessimistic about the fitting alone.
 Peak memory is the process's maximum resident set size (after the cpu preset's runs, and again
-after the paper preset's). ``without_allocator_tuning`` times the same figure in a child process
-with ``NOCS_STUDIO_KEEP_FREED_MEMORY=0`` (``nocs_studio.runtime``: what the tuning buys).
+after the paper preset's).
 """
 
 from __future__ import annotations
 
-import json
-import os
 import resource
-import subprocess
 import sys
 import tempfile
 import time
@@ -91,29 +87,6 @@ def _at_object_count(predictor, frame, repeat: int) -> dict:
             "what": f"the figure with box_detections_per_img set to the frame's {count} objects at test time"}
 
 
-def _untuned_in_child(threads: int, repeat: int) -> dict:
-    """End to end and network alone in a fresh process without the allocator tuning."""
-    env = {**os.environ, "NOCS_STUDIO_KEEP_FREED_MEMORY": "0"}
-    code = f"import benchmarks.infer as b; b.untuned_child({threads}, {repeat})"
-    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
-    return json.loads(done.stdout.strip().splitlines()[-1])
-
-
-def untuned_child(threads: int, repeat: int) -> None:
-    """The child of ``_untuned_in_child``: prints one JSON line."""
-    import torch
-
-    from nocs_studio.runtime import keep_freed_memory
-
-    torch.set_num_threads(threads)
-    frame = _frame()
-    predictor, _ = _predictor("cpu")
-    predictor.predict(frame.rgb, frame.depth_m, frame.intrinsics)
-    e2e, network = _timed_pair(predictor, frame.rgb, frame.depth_m, frame.intrinsics, repeat)
-    print(json.dumps({"end_to_end_ms": round(1000 * e2e, 1), "network_ms": round(1000 * network, 1),
-                      "tuned": keep_freed_memory()}))
-
-
 def run(*, quick: bool) -> dict:
     import torch
 
@@ -135,7 +108,6 @@ def run(*, quick: bool) -> dict:
     realistic = _at_object_count(cpu, frame, repeat) if weights.startswith("random") else None
     torch.set_num_threads(default_threads)
     e2e, network = by_threads[best]
-    untuned = _untuned_in_child(best, repeat)
     fit_ms = sum(d.fit.time_s for d in detections) * 1000
     peak_cpu = _peak_mib()
 
@@ -158,8 +130,6 @@ def run(*, quick: bool) -> dict:
         "fitted_per_frame": sum(d.pose is not None for d in detections),
         "fit_ms_per_frame": round(fit_ms, 1),
         "peak_memory_mib": peak_cpu,
-        "without_allocator_tuning": {**untuned, "what": "the figure in a child process with "
-                                     "NOCS_STUDIO_KEEP_FREED_MEMORY=0 (glibc's default mmap/trim thresholds)"},
         "paper_preset": {"frames_per_s": round(1 / paper_e2e, 3), "ms_per_frame": round(1000 * paper_e2e, 1),
                          "network_ms": round(1000 * paper_net, 1), "weights": "random weights",
                          "peak_memory_mib_with_it": _peak_mib()},

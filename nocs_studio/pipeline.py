@@ -153,9 +153,6 @@ class Predictor:
                  min_score: float = 0.0, fit_options: dict | None = None):
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
-        from .runtime import keep_freed_memory
-
-        keep_freed_memory()  # per-frame arrays would be page-faulted in again on every frame
         self.min_score = float(min_score)
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()

@@ -1,28 +1,21 @@
-"""The allocator tuning: applied once per process on glibc, off with NOCS_STUDIO_KEEP_FREED_MEMORY=0."""
+"""``one_blas_thread``: numpy's BLAS on one thread inside the block, as many as before after it."""
 
 from __future__ import annotations
 
-import os
-import platform
-import subprocess
-import sys
+import numpy as np
+from threadpoolctl import threadpool_info
 
-import pytest
-
-CODE = "from nocs_studio.runtime import keep_freed_memory as k; print(k(), k())"
+from nocs_studio.runtime import one_blas_thread
 
 
-def _run(**env) -> str:
-    done = subprocess.run([sys.executable, "-c", CODE], env={**os.environ, **env}, capture_output=True,
-                          text=True, check=True)
-    return done.stdout.strip()
+def _blas_threads() -> list[int]:
+    return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux") or platform.libc_ver()[0] != "glibc",
-                    reason="mallopt is glibc's")
-def test_thresholds_set_once_on_glibc():
-    assert _run(NOCS_STUDIO_KEEP_FREED_MEMORY="1") == "True True"
-
-
-def test_environment_turns_it_off():
-    assert _run(NOCS_STUDIO_KEEP_FREED_MEMORY="0") == "False False"
+def test_one_blas_thread_inside_and_restored_after():
+    np.ones((2, 2)) @ np.ones((2, 2))  # numpy's BLAS is loaded
+    before = _blas_threads()
+    assert before  # numpy links a BLAS here
+    with one_blas_thread():
+        assert _blas_threads() == [1] * len(before)
+    assert _blas_threads() == before

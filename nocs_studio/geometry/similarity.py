@@ -35,6 +35,8 @@ The RANSAC, in order:
    0.5 because the NOCS box is centred there by construction, so the half of the object that the
    camera never sees is not needed; a percentile rather than the maximum so that a few stray
    inliers do not grow it.
+6. Scale: Umeyama's least-squares scale of the last refit, or (``scale_estimate="inverse"``) that
+   of the inverse fit, which noise on the NOCS values does not shrink (``_inverse_scale``).
 
 Degenerate sets (coincident or (near-)collinear NOCS values or depth points) make every hypothesis
 or the inliers' refit degenerate, so they cannot produce a fit; the precise reason is diagnosed

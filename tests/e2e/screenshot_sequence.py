@@ -9,7 +9,7 @@ Not a test (pytest does not collect it): how docs/viewer_real275_sequence_gt.png
 and docs/viewer_demo_model.png (the shipped checkpoint on the demo sequence)::
 
     python tests/e2e/screenshot_sequence.py "$(python -c 'from nocs_studio.demo import demo_sequence; print(demo_sequence())')" \
-        docs/viewer_demo_model.png 20 0.9 0.6 nocs_studio/data/models/nocs_cpu.pt
+        docs/viewer_demo_model.png 36 0.75 0.5 nocs_studio/data/models/nocs_cpu.pt
 
 Arguments: scene folder, output PNG, frame, the view's distance back from the objects and its
 height above them (metres, along the world's z up), and optionally a checkpoint to run.
