@@ -34,7 +34,8 @@ PREDICTED_NOCS_FIT = {"scale_estimate": "inverse", "extent_percentile": 100.0}
 noisy, which shrinks Umeyama's least-squares scale (the inverse fit's is unbiased), and pulled
 towards the object's centre at its silhouette, where the box's extremes are (the maximum over the
 inliers, as the 2019 pipeline takes, rather than a percentile). On the 60 validation frames with
-the session-2 checkpoint (exact protocol): 3D50 43.7 -> 49.8, 3D75 2.6 -> 4.7, rotations unchanged."""
+the shipped checkpoint (exact protocol, against Umeyama's scale and the 98th percentile): 3D50
+64.3 -> 73.9, 3D75 5.6 -> 11.4, rotations unchanged."""
 
 MIN_FIT_POINTS = 8
 """Fewer mask pixels with depth than this are not fitted (a handful of pixels gives no pose)."""
