@@ -17,7 +17,6 @@ canonical convention).
 
 from __future__ import annotations
 
-import functools
 
 import os
 from dataclasses import dataclass
@@ -148,25 +147,16 @@ def load_scan(path: str | os.PathLike, *, class_id: int, expected_size_m: np.nda
     return ObjectModel(shape, np.ptp(vertices, axis=0), str(path), tuple(warnings))
 
 
-@functools.lru_cache(maxsize=None)
 def _template_shape(class_id: int, lid_angle_deg: float | None = None):
-    """The class's template instance (building it takes seconds; it is the same every time).
+    """The class's template instance (``make_shape`` caches it: building it takes seconds).
 
-    ``lid_angle_deg`` rebuilds the laptop template with that angle between its base and lid: the
+    ``lid_angle_deg`` builds the laptop template with that angle between its base and lid: the
     lid's opening is the instance's pose of a joint, not its shape, so refinement fits it.
     """
     from nocs_studio.synth.shapes import make_shape, nth_instance_id
 
-    instance_id = nth_instance_id("train", TEMPLATE_INSTANCE)
-    if lid_angle_deg is None or class_id != LAPTOP:
-        return make_shape(class_id, instance_id)
-    from nocs_studio.synth.shapes.catalog import SHAPE_STREAM
-    from nocs_studio.synth.shapes.instance import canonicalise
-    from nocs_studio.synth.shapes.laptop import build_laptop
-
-    rng = np.random.default_rng([SHAPE_STREAM, LAPTOP, instance_id])  # the template's own stream
-    return canonicalise(build_laptop(rng, hinge_angle_deg=float(lid_angle_deg)), class_id=LAPTOP,
-                        instance_id=instance_id, name=class_name(LAPTOP), split="train")
+    options = {"hinge_angle_deg": float(lid_angle_deg)} if lid_angle_deg is not None and class_id == LAPTOP else {}
+    return make_shape(class_id, nth_instance_id("train", TEMPLATE_INSTANCE), **options)
 
 
 def _stretch_mug(vertices: np.ndarray, handle: np.ndarray, size_m: np.ndarray) -> np.ndarray | None:
@@ -211,7 +201,7 @@ def category_template(class_id: int, size_m: np.ndarray, *, lid_angle_deg: float
         size_m: (3,) the box.
         lid_angle_deg: a laptop's lid angle (degrees between base and lid); None: the template's own.
     """
-    base = _template_shape(int(class_id), None if lid_angle_deg is None else float(lid_angle_deg))
+    base = _template_shape(int(class_id), lid_angle_deg)
     size_m = np.asarray(size_m, dtype=np.float64)
     faces = np.asarray(base.mesh.faces)
     vertices = None

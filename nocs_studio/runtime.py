@@ -1,11 +1,13 @@
 """Thread settings for per-frame work on many small arrays.
 
 The fitter's products are (3k x 3) @ (3 x N): memory-bound and far too small for threads. OpenBLAS
-still splits them over all cores from N of a few thousand on, and its idle threads spin afterwards,
-taking the cores from torch's next layer: on this project's 2-core machine a 20,000-point fit took
-16 ms with 2 BLAS threads and 2.7 ms with one (under load from a training process), and a frame's
-14 fits 150 ms against 54. ``one_blas_thread`` limits numpy's BLAS to one thread for a block of
-code (threadpoolctl, about 10 us per use).
+still splits them over all cores from N of a few thousand on, and a thread that waits for a busy
+core stalls the whole product. On this project's 2-core machine the 16 fits of a 640x480 frame took
+105 ms with OpenBLAS's 2 threads and 67 ms with one while another process kept a core busy, and
+59 against 62 ms on an idle machine (measured side by side, issue 4 notes): one thread costs
+nothing when the machine is free and saves a third when it is not (a viewer beside a training run).
+``one_blas_thread`` limits numpy's BLAS to one thread for a block of code (threadpoolctl, about
+10 us per use).
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ from nocs_studio.geometry import Intrinsics, ObjectPose, backproject_image, rota
 from nocs_studio.model import build_model, save_checkpoint
 from nocs_studio.detection import Detection
 from nocs_studio.model.inference import ImagePrediction, image_tensor, predict, to_image_predictions
-from nocs_studio.pipeline import Predictor, fit_nocs_pose
+from nocs_studio.pipeline import PREDICTED_NOCS_FIT, Predictor, fit_nocs_pose
 from test_model_overfit import INTRINSICS, train_tiny_model
 
 K_SMALL = Intrinsics(60.0, 60.0, 31.5, 23.5, 64, 48)
@@ -169,7 +169,8 @@ def test_detections_keep_crops_and_expand_the_full_maps_on_demand():
     assert detection.nocs_map.dtype == np.float32 and detection.mask.dtype == bool
     assert detection.mask is detection.mask  # expanded once
     rng = np.random.default_rng(predictor.seed)  # Predictor.fit: one generator per frame, seeded
-    full_pose, _ = fit_nocs_pose(CAMERA, mask, nocs, depth, K_SMALL, rng=rng, fit_options=predictor.fit_options)
+    # the Predictor fits a network's NOCS maps with PREDICTED_NOCS_FIT (not fit_similarity's own defaults)
+    full_pose, _ = fit_nocs_pose(CAMERA, mask, nocs, depth, K_SMALL, rng=rng, fit_options=PREDICTED_NOCS_FIT)
     np.testing.assert_array_equal(detection.pose.rt, full_pose.rt)
     with pytest.raises(AttributeError, match="immutable"):
         detection.score = 1.0

@@ -75,7 +75,6 @@ def _flagged_frame_ids(labels: Labels) -> set[str]:
     return flagged
 
 
-
 def _percent_of(bar):
     """A ``progress(done, total)`` callback that moves a GUI progress bar (0-100)."""
 
@@ -83,6 +82,7 @@ def _percent_of(bar):
         bar.value = 100.0 * done / max(1, total)
 
     return progress
+
 
 class AnnotationApp:
     """The annotation mode of one sequence and project.

@@ -581,17 +581,17 @@ def fit_similarity(
         )
 
     rotation, translation, scale = refit.rotation, refit.translation, refit.scale
+    half = np.abs(refit.in_src_t)
+    k = min(n_in - 1, int(round(extent_percentile / 100.0 * (n_in - 1))))
+    extents = 2.0 * np.partition(half, k, axis=1)[:, k]
     if scale_estimate == "inverse":
         in_weights = None if weights is None else weights[inliers]
         scale, translation = _inverse_scale(refit.in_src_t, np.compress(inliers, dst_t, axis=1), in_weights,
                                             rotation, scale)
-        refit = refit._replace(r2=_squared_residuals((scale * rotation)[None], translation[None], src_t, dst_t)[0])
-    half = np.abs(refit.in_src_t)
-    k = min(n_in - 1, int(round(extent_percentile / 100.0 * (n_in - 1))))
-    extents = 2.0 * np.partition(half, k, axis=1)[:, k]
     r2 = refit.r2
-    if n_fit < n:  # the refits saw a draw: the final pose classifies every point
+    if scale_estimate == "inverse" or n_fit < n:  # another pose than the refit's, or points it did not see
         r2 = _squared_residuals((scale * rotation)[None], translation[None], all_src_t, all_dst_t)[0]
+    if n_fit < n:  # the refits saw a draw: the final pose classifies every point
         inliers = r2 <= thr2
         n_in = int(np.count_nonzero(inliers))
     rms = math.sqrt(float(r2 @ inliers) / n_in)

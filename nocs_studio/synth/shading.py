@@ -231,8 +231,7 @@ def shade(
     # operation as on rows (the dot products add x, y and z in that order, as einsum does)
     p, n = np.ascontiguousarray(points.T), np.ascontiguousarray(normals.T)
     view = _unit_columns(-p)
-    facing_up = normals @ lighting.up  # ``ambient_term``, as columns
-    diffuse = (lighting.ambient[:, None] * (0.75 + 0.25 * facing_up)[None, :]).astype(f32)
+    diffuse = np.ascontiguousarray(ambient_term(normals, lighting).T, dtype=f32)
     highlight = np.zeros_like(p)
     # normalised Blinn-Phong: a sharper highlight is brighter, its energy stays similar
     gain = (specular * (shininess + 8.0) / (8.0 * np.pi)).astype(f32)

@@ -16,24 +16,25 @@ from pathlib import Path
 from .validate import VAL_METRICS
 
 
-def read_validation_curve(log_path: str | os.PathLike) -> dict[str, list[tuple[int, float]]]:
-    """``{metric: [(step, AP percent), ...]}`` from the ``event == "val"`` lines of a training log."""
+def _read_log(log_path: str | os.PathLike) -> tuple[dict[str, list[tuple[int, float]]], int]:
+    """The validation curve of a training log and its last step, in one pass over the file."""
     curve: dict[str, list[tuple[int, float]]] = {key: [] for key in VAL_METRICS}
+    last = 0
     for line in Path(log_path).read_text(encoding="utf-8").splitlines():
         if not line.strip():
             continue
         entry = json.loads(line)
+        last = max(last, int(entry.get("step", 0)))
         if entry.get("event") == "val":
             for key in VAL_METRICS:
                 if entry.get(key) is not None:
                     curve[key].append((int(entry["step"]), float(entry[key])))
-    return curve
+    return curve, last
 
 
-def _last_step(log_path: str | os.PathLike) -> int:
-    steps = [int(json.loads(line).get("step", 0)) for line in Path(log_path).read_text(encoding="utf-8").splitlines()
-             if line.strip()]
-    return max(steps, default=0)
+def read_validation_curve(log_path: str | os.PathLike) -> dict[str, list[tuple[int, float]]]:
+    """``{metric: [(step, AP percent), ...]}`` from the ``event == "val"`` lines of a training log."""
+    return _read_log(log_path)[0]
 
 
 def chained_validation_curve(log_paths: Sequence[str | os.PathLike]) -> tuple[dict[str, list[tuple[int, float]]], list[int]]:
@@ -41,10 +42,11 @@ def chained_validation_curve(log_paths: Sequence[str | os.PathLike]) -> tuple[di
     curve: dict[str, list[tuple[int, float]]] = {key: [] for key in VAL_METRICS}
     starts, offset = [], 0
     for log in log_paths:
-        for key, points in read_validation_curve(log).items():
+        points_of, last = _read_log(log)
+        for key, points in points_of.items():
             curve[key].extend((offset + step, value) for step, value in points)
         starts.append(offset)
-        offset += _last_step(log)
+        offset += last
     return curve, starts
 
 

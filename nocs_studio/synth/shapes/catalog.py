@@ -79,11 +79,12 @@ def nth_instance_id(split: str, n: int) -> int:
 
 
 @lru_cache(maxsize=1400)
-def make_shape(class_id: int, instance_id: int) -> ShapeInstance:
+def make_shape(class_id: int, instance_id: int, **build_options) -> ShapeInstance:
     """The instance ``instance_id`` of class ``class_id`` (0: a distractor of a random kind).
 
     Deterministic: the same arguments give identical vertices on every call and machine.
-    Results are cached; treat the returned mesh as read-only.
+    Results are cached; treat the returned mesh as read-only. ``build_options`` go to the class's
+    builder (e.g. ``hinge_angle_deg`` for a laptop: the instance with its lid at that angle).
     """
     class_id = int(class_id)
     instance_id = int(instance_id)
@@ -94,7 +95,7 @@ def make_shape(class_id: int, instance_id: int) -> ShapeInstance:
         parts = DISTRACTOR_BUILDERS[name](rng)
     elif class_id in CATEGORY_BUILDERS:
         name = CLASS_NAMES[class_id]
-        parts = CATEGORY_BUILDERS[class_id](rng)
+        parts = CATEGORY_BUILDERS[class_id](rng, **build_options)
     else:
         raise ValueError(f"unknown class id {class_id}")
     return canonicalise(parts, class_id=class_id, instance_id=instance_id, name=name, split=split)
