@@ -78,6 +78,26 @@ def test_same_seed_same_bytes_and_shards_do_not_collide(generated, tmp_path):
     assert _digests(tmp_path) == _digests(generated)
 
 
+def _background_depth_gap(root: Path, a: int, b: int) -> float:
+    """Median |depth| difference of frames a and b where neither shows an object (metres)."""
+    dataset = open_nocs_dataset(root / "camera" / "val", gts_dir=root / "gts")
+    free = [np.all([~inst.mask for inst in dataset[i].gt.instances], axis=0) for i in (a, b)]
+    both = free[0] & free[1] & (dataset[a].depth_m > 0) & (dataset[b].depth_m > 0)
+    return float(np.median(np.abs(dataset[a].depth_m - dataset[b].depth_m)[both]))
+
+
+def test_consecutive_folders_share_a_room_unless_told_otherwise(generated, tmp_path):
+    from nocs_studio.synth.compose import FrameRecipe
+
+    assert _background_depth_gap(generated, 0, 10) < 0.02  # folders 0 and 1: one room, sensor noise apart (~5 mm)
+    generate_dataset(tmp_path, **ARGS, recipe=FrameRecipe(folders_per_room=1))
+    assert _background_depth_gap(tmp_path, 0, 10) > 0.05  # a room per folder
+    first = {k: v for k, v in _digests(tmp_path).items() if "/00000/" in k}
+    assert first and all(_digests(generated)[k] == v for k, v in first.items())  # room 0 is the same room
+    with pytest.raises(NocsError, match="folders-per-room"):
+        generate_dataset(tmp_path / "x", **ARGS, recipe=FrameRecipe(folders_per_room=0))
+
+
 def test_resume_skips_complete_and_rewrites_partial_frames(generated, tmp_path):
     generate_dataset(tmp_path, **{**ARGS, "count": 3})
     files = frame_files(tmp_path, "val", 1)
@@ -106,6 +126,8 @@ def test_bad_arguments(tmp_path, capsys):
         generate_dataset(tmp_path / "x", split="val", count=0, progress=False)
     assert main(["generate", str(tmp_path / "y"), "--count", "0"]) == 2
     assert "--count must be at least 1" in capsys.readouterr().err
+    assert main(["generate", str(tmp_path / "y"), "--count", "5", "--folders-per-room", "0"]) == 2
+    assert "--folders-per-room must be at least 1" in capsys.readouterr().err
     assert not (tmp_path / "y").exists()
     assert parse_shard("1/3") == (1, 3)
     for text in ("3/3", "a/b", "1", "-1/2"):

@@ -30,6 +30,10 @@ class FrameRecipe:
             per category); small enough that a worker's shape cache holds them all, and larger
             than ``objects[1] + distractors[1]`` (models are distinct within a frame).
         supersample: rays per pixel side for the colour.
+        folders_per_room: consecutive frame folders (10 frames each) that share one procedural
+            room and camera view, with new objects in every frame: a room costs more to
+            render than a frame (every pixel is textured and shadowed), and CAMERA, too,
+            composes many frames on each of its real backgrounds.
         sensor_noise: add depth and camera noise to the colour and composed depth.
         meshes: a folder of mesh files (``shapes.importer.find_meshes``): the classes found
             there are drawn from its meshes (all of them, whatever the split), the others stay
@@ -44,6 +48,7 @@ class FrameRecipe:
     min_total: int = 5
     pool_sizes: dict[str, int] = field(default_factory=lambda: {"train": 150, "val": 25, "test": 25})
     supersample: int = 1
+    folders_per_room: int = 5
     sensor_noise: bool = True
     meshes: str | None = None
     backgrounds: str | None = None

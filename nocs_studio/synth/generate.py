@@ -1,8 +1,9 @@
 """``nocs-studio generate``: a CAMERA-style dataset, deterministic, sharded, resumable.
 
 Every frame is a pure function of (seed, split, frame index): frame folders (10 frames each)
-share one procedural background seeded by the folder, and each frame draws its objects from its
-own stream. So shards (folders ``f`` with ``f % n == i``) never collide and give the same bytes
+come in groups of ``FrameRecipe.folders_per_room`` that share one procedural room seeded by the
+group (each process renders a room once and keeps it for the group's folders), and each frame
+draws its objects from its own stream. So shards (folders ``f`` with ``f % n == i``) never collide and give the same bytes
 as a single run; a rerun skips complete frames and rewrites partial ones. The settings of a
 dataset are recorded in ``camera/<split>/generate.json``; a rerun with other settings (another
 seed) stops with an error instead of mixing two datasets.
@@ -18,6 +19,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, replace
+from functools import lru_cache
 from multiprocessing import get_context
 from pathlib import Path
 
@@ -39,8 +41,9 @@ from .shapes.importer import open_mesh_library
 from .writer import FRAMES_PER_FOLDER, frame_files, frame_is_complete, frame_meta_lines, write_frame_data
 
 CONFIG_NAME = "generate.json"
-FORMAT_VERSION = 2
-"""Bumped whenever the same seed and settings give other frames (2: tiled room meshes move placements)."""
+FORMAT_VERSION = 3
+"""Bumped whenever the same seed and settings give other frames (2: tiled room meshes move
+placements; 3: a procedural room serves ``folders_per_room`` folders)."""
 _BACKGROUND, _FRAME, _FALLBACK = 0, 1, 2  # random stream tags
 
 
@@ -200,12 +203,12 @@ def generate_folder(out_dir: str, split: str, folder: int, count: int, seed: int
             return real.background((folder + 1 + attempt) % len(real), intrinsics)
 
         background = real.background(folder % len(real), intrinsics)
+        support = detect_support_plane(background, seed=seed) if context else None
     else:
         def backup(index: int, attempt: int) -> Background:
             return sample_tabletop(np.random.default_rng([seed, code, _FALLBACK, index, attempt]), intrinsics=intrinsics).background
 
-        background = sample_tabletop(np.random.default_rng([seed, code, _BACKGROUND, folder]), intrinsics=intrinsics).background
-    support = detect_support_plane(background, seed=seed) if context else None
+        background, support = _procedural_room(seed, code, folder // recipe.folders_per_room, intrinsics, context)
     # the folder's data files in one sync, then the meta files that mark the frames complete
     with deferred_sync():
         metas = [(index, _write_frame_data(background, support, backup, split, seed, index, recipe, out_dir)) for index in todo]
@@ -213,6 +216,15 @@ def generate_folder(out_dir: str, split: str, folder: int, count: int, seed: int
         for index, lines in metas:
             write_meta(frame_files(out_dir, split, index).meta, lines)
     return len(todo), len(indices) - len(todo)
+
+
+@lru_cache(maxsize=2)  # a worker's current room and, at a group's end, the previous one
+def _procedural_room(seed: int, split_code: int, room: int, intrinsics: Intrinsics, context: bool) -> tuple[Background, SupportPlane | None]:
+    """Room ``room`` of a dataset (read-only arrays: every frame of its folders composes on it) and its table."""
+    background = sample_tabletop(np.random.default_rng([seed, split_code, _BACKGROUND, room]), intrinsics=intrinsics).background
+    for array in (background.rgb, background.depth_m, background.normals):
+        array.setflags(write=False)
+    return background, detect_support_plane(background, seed=seed) if context else None
 
 
 def _write_frame_data(
@@ -283,6 +295,8 @@ def generate_dataset(
     if not 0 < scale <= 1.0 or round(640 * scale) < 32:
         raise NocsError(f"--scale must be in (0.05, 1], got {scale}")
     recipe = replace(recipe or FrameRecipe(), context=context)
+    if recipe.folders_per_room < 1:
+        raise NocsError(f"--folders-per-room must be at least 1, got {recipe.folders_per_room}")
     if meshes is not None:
         recipe = replace(recipe, meshes=str(Path(meshes).resolve()))
     if recipe.meshes:

@@ -16,6 +16,8 @@ def crease_normals(vertices: np.ndarray, faces: np.ndarray, *, crease_deg: float
     stay flat. (trimesh's ``smooth_shaded`` does the same by splitting vertices, which would
     change the mesh that the NOCS labels and watertightness refer to.)
     """
+    from scipy.sparse import csr_matrix
+
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     tri = vertices[faces]
@@ -23,26 +25,20 @@ def crease_normals(vertices: np.ndarray, faces: np.ndarray, *, crease_deg: float
     area2 = np.linalg.norm(cross, axis=1)
     face_normal = cross / np.maximum(area2, 1e-300)[:, None]
 
-    corner_vertex = faces.ravel()
+    # every (corner, face around the corner's vertex) pair as one sparse product, corners x
+    # vertices times vertices x faces, in C: ~3x faster than listing the pairs with numpy
+    corners = faces.size
     corner_face = np.repeat(np.arange(len(faces)), 3)
-    order = np.argsort(corner_vertex, kind="stable")
-    sorted_faces = corner_face[order]
-    counts = np.bincount(corner_vertex, minlength=len(vertices))
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    # every (corner, face sharing the corner's vertex) pair, without a Python loop
-    per_corner = counts[corner_vertex]
-    corner_of_pair = np.repeat(np.arange(len(corner_vertex)), per_corner)
-    first = np.repeat(starts[corner_vertex], per_corner)
-    within = np.arange(len(corner_of_pair)) - np.repeat(np.cumsum(per_corner) - per_corner, per_corner)
-    neighbour = sorted_faces[first + within]
-    own = corner_face[corner_of_pair]
+    ones = np.ones(corners)
+    corner_vertex = csr_matrix((ones, (np.arange(corners), faces.ravel())), shape=(corners, len(vertices)))
+    vertex_face = csr_matrix((ones, (faces.ravel(), corner_face)), shape=(len(vertices), len(faces)))
+    pairs = (corner_vertex @ vertex_face).tocsr()
+    neighbour = pairs.indices
+    own = np.repeat(corner_face, np.diff(pairs.indptr))
     # np.take gathers rows ~10x faster than fancy indexing (numpy loops per element of a row)
-    neighbour_normal = np.take(face_normal, neighbour, axis=0)
-    bend_ok = np.einsum("ij,ij->i", np.take(face_normal, own, axis=0), neighbour_normal) >= np.cos(np.radians(crease_deg))
-    weight = np.take(area2, neighbour) * bend_ok
-    normals = np.zeros((len(corner_vertex), 3))
-    for k in range(3):
-        normals[:, k] = np.bincount(corner_of_pair, weights=weight * neighbour_normal[:, k], minlength=len(corner_vertex))
+    bend_ok = np.einsum("ij,ij->i", np.take(face_normal, own, axis=0), np.take(face_normal, neighbour, axis=0)) >= np.cos(np.radians(crease_deg))
+    pairs.data = np.take(area2, neighbour) * bend_ok
+    normals = pairs @ face_normal
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     normals = np.where(length > 0, normals / np.maximum(length, 1e-300), face_normal[corner_face])
     return normals.reshape(len(faces), 3, 3)

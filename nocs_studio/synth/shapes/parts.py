@@ -8,6 +8,7 @@ raycasting (the first hit is on the outer surface of the union) but overcounts v
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import trimesh
@@ -143,10 +144,31 @@ def tube(path: np.ndarray, half_widths: tuple[float, float], name: str, *, secti
     return Part(vertices, faces, np.full(len(faces), name, dtype=object)).outward()
 
 
+@lru_cache(maxsize=None)
+def _template(kind: str, sections: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """trimesh's unit box ([0, 1]^3) or unit cylinder (radius 1, height 1, axis z), outward,
+    as read-only (vertices, faces): built once, then scaled per part. A ``trimesh.Trimesh`` per
+    part cost ~1.5 ms, most of a cold shape's build (a camera has 10 boxes)."""
+    if kind == "box":
+        mesh = trimesh.creation.box(bounds=[[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]])
+    else:
+        mesh = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=sections)
+    part = Part.from_trimesh(mesh, kind)
+    for array in (part.vertices, part.faces):
+        array.setflags(write=False)
+    return part.vertices, part.faces
+
+
+def _scaled(kind: str, scale: np.ndarray, offset: np.ndarray, name: str, sections: int = 0) -> Part:
+    """The template ``kind`` scaled per axis (all scales positive: winding kept) and moved."""
+    vertices, faces = _template(kind, sections)
+    return Part(vertices * scale + offset, faces, np.full(len(faces), name, dtype=object))
+
+
 def box(bounds_min: np.ndarray, bounds_max: np.ndarray, name: str) -> Part:
     """An axis-aligned box between two corners."""
     lo, hi = np.asarray(bounds_min, dtype=np.float64), np.asarray(bounds_max, dtype=np.float64)
-    return Part.from_trimesh(trimesh.creation.box(bounds=np.stack([lo, hi])), name)
+    return _scaled("box", hi - lo, lo, name)
 
 
 def oriented_box(center: np.ndarray, axes: np.ndarray, extents: np.ndarray, name: str) -> Part:
@@ -154,7 +176,12 @@ def oriented_box(center: np.ndarray, axes: np.ndarray, extents: np.ndarray, name
     matrix = np.eye(4)
     matrix[:3, :3] = np.asarray(axes, dtype=np.float64)
     matrix[:3, 3] = np.asarray(center, dtype=np.float64)
-    return Part.from_trimesh(trimesh.creation.box(extents=np.asarray(extents, dtype=np.float64)), name).transformed(matrix)
+    extents = np.asarray(extents, dtype=np.float64)
+    return _scaled("box", extents, -extents / 2.0, name).transformed(matrix)
+
+
+def _cylinder(radius: float, length: float, name: str, sections: int, matrix: np.ndarray) -> Part:
+    return _scaled("cylinder", np.array([radius, radius, length], dtype=np.float64), np.zeros(3), name, sections).transformed(matrix)
 
 
 def cylinder_x(center: np.ndarray, radius: float, length: float, name: str, *, sections: int = 32) -> Part:
@@ -162,7 +189,7 @@ def cylinder_x(center: np.ndarray, radius: float, length: float, name: str, *, s
     matrix = np.eye(4)
     matrix[:3, :3] = [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]  # maps the cylinder's z axis to x
     matrix[:3, 3] = center
-    return Part.from_trimesh(trimesh.creation.cylinder(radius=radius, height=length, sections=sections), name).transformed(matrix)
+    return _cylinder(radius, length, name, sections, matrix)
 
 
 def cylinder_y(center: np.ndarray, radius: float, height: float, name: str, *, sections: int = 32) -> Part:
@@ -170,7 +197,7 @@ def cylinder_y(center: np.ndarray, radius: float, height: float, name: str, *, s
     matrix = np.eye(4)
     matrix[:3, :3] = [[1, 0, 0], [0, 0, 1], [0, -1, 0]]  # maps the cylinder's z axis to y
     matrix[:3, 3] = center
-    return Part.from_trimesh(trimesh.creation.cylinder(radius=radius, height=height, sections=sections), name).transformed(matrix)
+    return _cylinder(radius, height, name, sections, matrix)
 
 
 Y_TO_Z = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
