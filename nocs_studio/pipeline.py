@@ -29,13 +29,14 @@ def default_checkpoint() -> Path | None:
     return SHIPPED_CHECKPOINT if SHIPPED_CHECKPOINT.is_file() else None
 
 
-PREDICTED_NOCS_FIT = {"scale_estimate": "inverse", "extent_percentile": 100.0}
+PREDICTED_NOCS_FIT = {"scale_estimate": "inverse", "extents_from": "depth", "extent_percentile": 99.0}
 """``fit_similarity`` options for a network's NOCS maps (``Predictor``'s defaults). Its values are
 noisy, which shrinks Umeyama's least-squares scale (the inverse fit's is unbiased), and pulled
-towards the object's centre at its silhouette, where the box's extremes are (the maximum over the
-inliers, as the 2019 pipeline takes, rather than a percentile). On the 60 validation frames with
-the shipped checkpoint (exact protocol, against Umeyama's scale and the 98th percentile): 3D50
-64.3 -> 73.9, 3D75 5.6 -> 11.4, rotations unchanged."""
+towards the object's centre at its silhouette, where the box's extremes are, so the box comes
+from the inlier depth points in the fitted object frame (their 99th percentile) instead of the
+NOCS values. On the 60 validation frames with the shipped run-2 checkpoint (exact protocol):
+Umeyama's scale and the NOCS values' 98th percentile 3D50 64.3, 3D75 5.6; the inverse scale and
+their maximum 73.9, 11.4; the inverse scale and the depth extents 77.9, 30.2; rotations the same."""
 
 MIN_FIT_POINTS = 8
 """Fewer mask pixels with depth than this are not fitted (a handful of pixels gives no pose)."""

@@ -261,6 +261,31 @@ def test_inverse_scale_is_unbiased_under_nocs_noise_where_umeyamas_shrinks():
     _assert_accurate(fit_similarity(clean.nocs, clean.points, scale_estimate="inverse"), clean, deg=0.5, mm=2.0, pct=1.0)
 
 
+def test_depth_extents_measure_the_size_where_nocs_values_fall_short_of_the_silhouette():
+    # A network's NOCS values stop short of the object's extremes (here: the outer fifth of every
+    # half-axis clipped): the NOCS extents come out small, the depth points' extents do not.
+    rng = np.random.default_rng(40)
+    nocs_errors, depth_errors = [], []
+    for _ in range(8):
+        problem = make_box_problem(rng, outlier_ratio=0.2, nocs_noise=0.02)
+        half = problem.extents / 2
+        pulled = problem.nocs.copy()
+        inside = ~problem.outliers
+        pulled[inside] = 0.5 + np.clip(problem.nocs[inside] - 0.5, -0.8 * half, 0.8 * half)
+        size = problem.scale * problem.extents
+        for source, errors in (("nocs", nocs_errors), ("depth", depth_errors)):
+            fit = fit_similarity(pulled, problem.points, rng=0, scale_estimate="inverse", extents_from=source, extent_percentile=99.0)
+            errors.extend(fit.scale * fit.extents / size - 1.0)
+    assert np.median(nocs_errors) < -0.05
+    assert abs(np.median(depth_errors)) < 0.01 and np.max(np.abs(depth_errors)) < 0.06
+    clean = _problems(41, 1, outlier_ratio=0.2, depth_noise_m=0.0)[0]  # exact data: both give the true box
+    for source in ("nocs", "depth"):
+        fit = fit_similarity(clean.nocs, clean.points, rng=0, extents_from=source, extent_percentile=100.0)
+        np.testing.assert_allclose(fit.scale * fit.extents, clean.scale * clean.extents, rtol=0.01)
+    with pytest.raises(ValueError, match="extents_from"):
+        fit_similarity(clean.nocs, clean.points, extents_from="mesh")
+
+
 def test_large_objects_refit_on_a_draw_and_classify_every_point():
     problem = make_box_problem(np.random.default_rng(32), n_points=20000, outlier_ratio=0.3)
     fit = fit_similarity(problem.nocs, problem.points, rng=0, refit_points=2000)

@@ -34,7 +34,11 @@ The RANSAC, in order:
 5. Extents: ``2 * percentile(|nocs - 0.5|)`` over the inliers of the refit, per axis. Centred on
    0.5 because the NOCS box is centred there by construction, so the half of the object that the
    camera never sees is not needed; a percentile rather than the maximum so that a few stray
-   inliers do not grow it.
+   inliers do not grow it. Or (``extents_from="depth"``) the same percentile of the inlier depth
+   points carried into the object's frame by the final pose, ``|R^T (p - t)| / s``: the size the
+   sensor measured along the object's axes. A network's NOCS values near the silhouette are
+   pulled towards the object's middle (classification into bins regresses to the mean), so
+   NOCS extents come out small, while the depth points are where the surface is.
 6. Scale: Umeyama's least-squares scale of the last refit, or (``scale_estimate="inverse"``) that
    of the inverse fit, which noise on the NOCS values does not shrink (``_inverse_scale``).
 
@@ -418,6 +422,7 @@ class _Refit(NamedTuple):
 
 
 SCALE_ESTIMATES = ("umeyama", "inverse")
+EXTENT_SOURCES = ("nocs", "depth")
 
 
 def _inverse_scale(in_src_t: np.ndarray, in_dst_t: np.ndarray, w: np.ndarray | None, rotation: np.ndarray,
@@ -450,6 +455,13 @@ def _on_one_blas_thread(fit):
 
 
 @_on_one_blas_thread
+def _percentile_extents(centred_t: np.ndarray, percentile: float) -> np.ndarray:
+    """(3,) ``2 * percentile(|x|)`` per row of (3, n) object-frame coordinates (NOCS - 0.5)."""
+    half = np.abs(centred_t)
+    k = min(half.shape[1] - 1, int(round(percentile / 100.0 * (half.shape[1] - 1))))
+    return 2.0 * np.partition(half, k, axis=1)[:, k]
+
+
 def fit_similarity(
     nocs: np.ndarray,
     points: np.ndarray,
@@ -467,6 +479,7 @@ def fit_similarity(
     refit_points: int = 4096,
     scale_estimate: str = "umeyama",
     extent_percentile: float = 98.0,
+    extents_from: str = "nocs",
     min_inlier_ratio: float = 0.1,
 ) -> SimilarityFit:
     """Robustly fit ``points ~ s R (nocs - 0.5) + t`` and the object's NOCS box extents.
@@ -497,7 +510,11 @@ def fit_similarity(
             ``inverse`` (of the inverse fit: unbiased when the NOCS values are noisy, as a
             network's are; see ``_inverse_scale``), for the final pose; the RANSAC and the
             refits use Umeyama's either way, so the inliers and the rotation do not depend on it.
-        extent_percentile: percentile of ``|nocs - 0.5|`` over the inliers giving half-extents.
+        extent_percentile: percentile of the inliers' ``|nocs - 0.5|`` (or of their object-frame
+            depth points) giving half-extents.
+        extents_from: ``nocs`` (the NOCS values: exact ones, as ground truth has) or ``depth``
+            (the inlier depth points in the fitted object frame: for a network's NOCS maps,
+            whose values near the silhouette fall short).
         min_inlier_ratio: fewer inliers than this fraction of the (positive-weight) points, or
             fewer than 4, raises ``FitError``.
 
@@ -510,6 +527,8 @@ def fit_similarity(
     nocs, points, weights = _validated_inputs(nocs, points, weights)
     if scale_estimate not in SCALE_ESTIMATES:
         raise ValueError(f"scale_estimate must be one of {SCALE_ESTIMATES}, got {scale_estimate!r}")
+    if extents_from not in EXTENT_SOURCES:
+        raise ValueError(f"extents_from must be one of {EXTENT_SOURCES}, got {extents_from!r}")
     if sample_size < 3 or max_iterations < 1 or batch_size < 1 or refit_points < 4:
         raise ValueError(f"need sample_size >= 3, max_iterations >= 1, batch_size >= 1 and refit_points >= 4, "
                          f"got {sample_size}, {max_iterations}, {batch_size} and {refit_points}")
@@ -581,9 +600,8 @@ def fit_similarity(
         )
 
     rotation, translation, scale = refit.rotation, refit.translation, refit.scale
-    half = np.abs(refit.in_src_t)
-    k = min(n_in - 1, int(round(extent_percentile / 100.0 * (n_in - 1))))
-    extents = 2.0 * np.partition(half, k, axis=1)[:, k]
+    if extents_from == "nocs":
+        extents = _percentile_extents(refit.in_src_t, extent_percentile)
     if scale_estimate == "inverse":
         in_weights = None if weights is None else weights[inliers]
         scale, translation = _inverse_scale(refit.in_src_t, np.compress(inliers, dst_t, axis=1), in_weights,
@@ -595,6 +613,9 @@ def fit_similarity(
         inliers = r2 <= thr2
         n_in = int(np.count_nonzero(inliers))
     rms = math.sqrt(float(r2 @ inliers) / n_in)
+    if extents_from == "depth":  # the final inliers in the final pose's object frame
+        local = rotation.T @ (np.compress(inliers, all_dst_t, axis=1) - translation[:, None]) / scale
+        extents = _percentile_extents(local, extent_percentile)
     if keep_mask is not None:
         full = np.zeros(n_total, bool)
         full[keep_mask] = inliers
