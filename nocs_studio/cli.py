@@ -57,7 +57,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     summary = generate_dataset(
         args.out, split=args.split, count=args.count, seed=args.seed, context=not args.no_context,
         workers=args.workers, shard=parse_shard(args.shard), scale=args.scale, meshes=args.meshes,
-        backgrounds=args.backgrounds, recipe=FrameRecipe(folders_per_room=args.folders_per_room),
+        backgrounds=args.backgrounds,
+        recipe=FrameRecipe() if args.folders_per_room is None else FrameRecipe(folders_per_room=args.folders_per_room),
     )
     print(f"wrote {summary.written} frames ({summary.skipped} already complete) in {summary.seconds:.1f} s", file=sys.stderr)
     if args.preview:
@@ -73,7 +74,7 @@ def _generate_sequences(args: argparse.Namespace, shard: tuple[int, int]) -> int
     from .synth.sequence import SequenceSettings, generate_sequences
 
     unused = [flag for flag, value in (("--no-context", args.no_context), ("--backgrounds", args.backgrounds),
-                                       ("--folders-per-room", args.folders_per_room != 5)) if value]
+                                       ("--folders-per-room", args.folders_per_room is not None)) if value]
     if unused:
         raise NocsError(f"--sequence makes procedural scenes and does not take {', '.join(unused)}")
     settings = SequenceSettings(frames=args.frames, num_objects=args.objects, noise=not args.no_noise, scale=args.scale,
@@ -271,7 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shard", default="0/1", metavar="I/N", help="make only the folders f with f %% N == I")
     p.add_argument("--no-context", action="store_true", help="non-context baseline: random floating poses")
     p.add_argument("--scale", type=float, default=1.0, help="image size relative to 640x480 (default 1)")
-    p.add_argument("--folders-per-room", type=int, default=5, metavar="K",
+    p.add_argument("--folders-per-room", type=int, metavar="K",
                    help="procedural backgrounds: K consecutive folders of 10 frames share a room and view (default 5; "
                    "1 gives the most variety, larger is faster)")
     p.add_argument("--preview", metavar="SHEET.png", help="also write a contact sheet of a few of the frames")

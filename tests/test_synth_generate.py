@@ -128,6 +128,8 @@ def test_bad_arguments(tmp_path, capsys):
     assert "--count must be at least 1" in capsys.readouterr().err
     assert main(["generate", str(tmp_path / "y"), "--count", "5", "--folders-per-room", "0"]) == 2
     assert "--folders-per-room must be at least 1" in capsys.readouterr().err
+    assert main(["generate", str(tmp_path / "y"), "--sequence", "--count", "1", "--folders-per-room", "5"]) == 2
+    assert "does not take --folders-per-room" in capsys.readouterr().err
     assert not (tmp_path / "y").exists()
     assert parse_shard("1/3") == (1, 3)
     for text in ("3/3", "a/b", "1", "-1/2"):
