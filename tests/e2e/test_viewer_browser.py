@@ -106,8 +106,9 @@ def test_clicking_a_box_in_3d_selects_it(page, viewer_app, wait_for_node):
     assert _wait(lambda: len(viewer_app.server.get_clients()) > 0)
     laptop = viewer_app.current.predictions.objects[0]
     # The client reports its camera asynchronously (late on a loaded machine): project with the
-    # latest report and click again if the first click used a stale camera.
-    for _ in range(3):
+    # latest report and click again if the first click used a stale camera (or came before a
+    # busy page had its pick meshes ready).
+    for _ in range(6):
         time.sleep(1.0)
         u, v = _screen_point(viewer_app, laptop.rt[:3, 3])
         page.mouse.click(u, v)
