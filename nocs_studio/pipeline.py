@@ -19,6 +19,7 @@ import numpy as np
 
 from .detection import Detection, FitReport
 from .geometry import FitError, Intrinsics, backproject, fit_similarity
+from .runtime import one_blas_thread
 
 SHIPPED_CHECKPOINT = Path(__file__).parent / "data" / "models" / "nocs_cpu.pt"
 """Where the package's trained ``cpu`` checkpoint lives once one ships (issue 4)."""
@@ -239,9 +240,13 @@ class Predictor:
             if np.shape(depth) != np.shape(rgb)[:2]:
                 raise ValueError(f"depth {np.shape(depth)} does not match the image {np.shape(rgb)[:2]}")
         out: list[list[Detection]] = []
-        for start in range(0, len(rgbs), self.batch_size):
-            chunk = slice(start, start + self.batch_size)
-            predictions = self.detect(rgbs[chunk], depths_m[chunk])
-            for prediction, depth, camera in zip(predictions, depths_m[chunk], cameras[chunk]):
-                out.append(self.fit(prediction, depth, camera))
+        # One BLAS limit around network and fits, not one per fit: each restore of OpenBLAS's
+        # thread count sets its workers spinning for a while on the cores the next network call
+        # needs (2 torch threads: 240 -> 160 ms a 640x480 frame, `nocs-studio bench infer`).
+        with one_blas_thread():
+            for start in range(0, len(rgbs), self.batch_size):
+                chunk = slice(start, start + self.batch_size)
+                predictions = self.detect(rgbs[chunk], depths_m[chunk])
+                for prediction, depth, camera in zip(predictions, depths_m[chunk], cameras[chunk]):
+                    out.append(self.fit(prediction, depth, camera))
         return out

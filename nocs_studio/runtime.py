@@ -7,7 +7,10 @@ core stalls the whole product. On this project's 2-core machine the 16 fits of a
 59 against 62 ms on an idle machine (measured side by side, issue 4 notes): one thread costs
 nothing when the machine is free and saves a third when it is not (a viewer beside a training run).
 ``one_blas_thread`` limits numpy's BLAS to one thread for a block of code (threadpoolctl, about
-10 us per use).
+10 us per use). Hold it over a whole loop of fits rather than per fit where torch runs in the same
+loop: every restore of the count sets OpenBLAS's workers spinning for a while (about 0.1 s) on the
+cores the next network call needs (``Predictor.predict_batch``: 240 -> 160 ms a 640x480 frame with
+2 torch threads, measured side by side).
 """
 
 from __future__ import annotations

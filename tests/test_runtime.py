@@ -38,3 +38,29 @@ def test_the_fitter_runs_on_one_blas_thread(monkeypatch):
     problem = make_box_problem(np.random.default_rng(0))
     similarity.fit_similarity(problem.nocs, problem.points, rng=0)
     assert len(seen) == 1 and set(seen[0]) == {1}
+
+
+def test_the_predictor_keeps_one_blas_limit_over_network_and_fits(monkeypatch):
+    # One limit for the whole frame: restoring the count after every fit would leave OpenBLAS's
+    # workers spinning on the cores the next network call needs.
+    import torch
+
+    from nocs_studio.geometry import Intrinsics
+    from nocs_studio.model import build_model
+    from nocs_studio.pipeline import Predictor
+
+    torch.manual_seed(0)
+    predictor = Predictor(build_model("cpu", min_size=48, max_size=64, box_score_thresh=0.0), device="cpu")
+    np.ones((2, 2)) @ np.ones((2, 2))
+    before = _blas_threads()
+    seen = []
+    detect, fit = predictor.detect, predictor.fit
+    monkeypatch.setattr(predictor, "detect", lambda *a: (seen.append(("detect", _blas_threads())), detect(*a))[1])
+    monkeypatch.setattr(predictor, "fit", lambda *a: (seen.append(("fit", _blas_threads())), fit(*a))[1])
+    rng = np.random.default_rng(0)
+    frames = [rng.integers(0, 255, (48, 64, 3), dtype=np.uint8) for _ in range(3)]
+    predictor.batch_size = 2
+    predictor.predict_batch(frames, [np.full((48, 64), 0.8, np.float32)] * 3, Intrinsics(60, 60, 32, 24, 64, 48))
+    assert [name for name, _ in seen] == ["detect", "fit", "fit", "detect", "fit"]
+    assert all(set(threads) == {1} for _, threads in seen)
+    assert _blas_threads() == before
