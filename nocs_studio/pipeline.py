@@ -150,12 +150,20 @@ class Predictor:
             NOCS heads and the fitting (0 keeps all the network returns, which is what the AP
             evaluation wants; a viewer may prefer 0.5).
         fit_options: keyword options of ``fit_similarity``, over ``PREDICTED_NOCS_FIT``.
+        max_detections: if given, at most this many detections per image (the best-scoring),
+            cut inside the network like ``min_score``: the same first detections and fits as
+            without the cap, at the cost of only those.
     """
 
     def __init__(self, model, *, device: str = "auto", batch_size: int = 2, seed: int = 0,
-                 min_score: float = 0.0, fit_options: dict | None = None):
+                 min_score: float = 0.0, fit_options: dict | None = None, max_detections: int | None = None):
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
+        if max_detections is not None:
+            if max_detections < 1:
+                raise ValueError(f"max_detections must be at least 1, got {max_detections}")
+            heads = model.roi_heads  # torchvision keeps the best-scoring ones after its NMS
+            heads.detections_per_img = min(heads.detections_per_img, int(max_detections))
         self.min_score = float(min_score)
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()

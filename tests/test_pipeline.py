@@ -218,3 +218,23 @@ def test_min_score_inside_the_network_keeps_exactly_the_detections_above_it():
     np.testing.assert_array_equal(above.masks, everything.masks[keep])
     np.testing.assert_array_equal(above.nocs, everything.nocs[keep])
     assert model.roi_heads.score_thresh == 0.0  # the model's own threshold is back
+
+
+def test_max_detections_keeps_the_best_ones_with_their_fits():
+    torch.manual_seed(0)
+    model = build_model("cpu", min_size=48, max_size=64, box_score_thresh=0.0).eval()
+    rgb = np.random.default_rng(2).integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    depth = np.full((48, 64), 0.8, np.float32)
+    everything = Predictor(model, device="cpu").predict(rgb, depth, K_SMALL)
+    assert len(everything) > 3
+    capped = Predictor(model, device="cpu", max_detections=3).predict(rgb, depth, K_SMALL)
+    assert model.roi_heads.detections_per_img == 3  # cut inside the network
+    assert len(capped) == 3
+    for a, b in zip(capped, everything[:3]):
+        assert a.class_id == b.class_id and a.score == b.score
+        np.testing.assert_array_equal(a.mask, b.mask)
+        assert (a.pose is None) == (b.pose is None)
+        if a.pose is not None:
+            np.testing.assert_array_equal(a.pose.rt, b.pose.rt)
+    with pytest.raises(ValueError, match="max_detections"):
+        Predictor(model, device="cpu", max_detections=0)

@@ -48,10 +48,10 @@ class _CountingLoad:
     def __init__(self):
         self.calls: list[int] = []
 
-    def __call__(self, path, *, device):
+    def __call__(self, path, *, device, max_detections):
         from nocs_studio.pipeline import Predictor
 
-        predictor = Predictor.load(path, device=device)
+        predictor = Predictor.load(path, device=device, max_detections=max_detections)
         original = predictor.predict
 
         def predict(rgb, depth, k):

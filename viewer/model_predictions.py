@@ -110,7 +110,9 @@ class ModelPredictions:
         max_detections: most detections kept per frame (highest scores first).
         max_queued: most frames waiting; the oldest requests are dropped past it (asked again
             when their frame is shown again), so playback does not build a backlog.
-        load: loads a checkpoint into a predictor (default ``nocs_studio.pipeline.Predictor.load``).
+        load: ``load(checkpoint, device=, max_detections=)`` -> a predictor (default
+            ``nocs_studio.pipeline.Predictor.load``: the network's heads and the fitter then run
+            on the kept detections only).
     """
 
     def __init__(self, checkpoint: str | Path, *, device: str = "auto", max_detections: int = 10,
@@ -275,7 +277,7 @@ class ModelPredictions:
                 from nocs_studio.pipeline import Predictor
 
                 load = Predictor.load
-            predictor, error = load(checkpoint, device=self.device), None
+            predictor, error = load(checkpoint, device=self.device, max_detections=self.max_detections), None
         except Exception as exc:  # noqa: BLE001 - any failure to load is a message, not a crash
             # A DataError names the file already; anything else gets the file named here.
             detail = str(exc) if isinstance(exc, DataError) else f"{checkpoint}: {exc}"
