@@ -269,7 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--count", type=int, required=True, help="frames in the dataset (all shards together)")
     p.add_argument("--seed", type=int, default=0, help="decides every frame (default 0)")
     p.add_argument("--workers", type=int, default=1, help="processes (default 1)")
-    p.add_argument("--shard", default="0/1", metavar="I/N", help="make only the folders f with f %% N == I")
+    p.add_argument("--shard", default="0/1", metavar="I/N", help="make only the rooms r with r %% N == I (their folders; with --backgrounds the folders f with f %% N == I)")
     p.add_argument("--no-context", action="store_true", help="non-context baseline: random floating poses")
     p.add_argument("--scale", type=float, default=1.0, help="image size relative to 640x480 (default 1)")
     p.add_argument("--folders-per-room", type=int, metavar="K",

@@ -73,9 +73,30 @@ def test_context_objects_stand_upright_on_one_plane(generated):
 
 
 def test_same_seed_same_bytes_and_shards_do_not_collide(generated, tmp_path):
+    from nocs_studio.synth.compose import FrameRecipe
+
+    generate_dataset(tmp_path / "again", **ARGS)
+    assert _digests(tmp_path / "again") == _digests(generated)
+    room_per_folder = FrameRecipe(folders_per_room=1)  # two rooms: one for each shard
+    generate_dataset(tmp_path / "single", **ARGS, recipe=room_per_folder)
     for shard in ((1, 2), (0, 2)):
-        generate_dataset(tmp_path, shard=shard, **ARGS)
-    assert _digests(tmp_path) == _digests(generated)
+        assert generate_dataset(tmp_path / "shards", shard=shard, **ARGS, recipe=room_per_folder).written > 0
+    assert _digests(tmp_path / "shards") == _digests(tmp_path / "single")
+
+
+def test_shards_take_whole_rooms():
+    from dataclasses import replace
+
+    from nocs_studio.synth.compose import FrameRecipe
+    from nocs_studio.synth.generate import _shard_folders
+
+    recipe = FrameRecipe(folders_per_room=5)
+    shards = [_shard_folders(195, (i, 3), recipe) for i in range(3)]  # 20 folders, 4 rooms
+    assert sorted(sum(shards, [])) == list(range(20))
+    for i, folders in enumerate(shards):
+        assert {f // 5 for f in folders} == {r for r in range(4) if r % 3 == i}
+    # real backgrounds (a frame per folder): every n-th folder
+    assert _shard_folders(195, (1, 3), replace(recipe, backgrounds="frames")) == list(range(1, 20, 3))
 
 
 def _background_depth_gap(root: Path, a: int, b: int) -> float:

@@ -3,8 +3,10 @@
 Every frame is a pure function of (seed, split, frame index): frame folders (10 frames each)
 come in groups of ``FrameRecipe.folders_per_room`` that share one procedural room seeded by the
 group (each process renders a room once and keeps it for the group's folders), and each frame
-draws its objects from its own stream. So shards (folders ``f`` with ``f % n == i``) never collide and give the same bytes
-as a single run; a rerun skips complete frames and rewrites partial ones. The settings of a
+draws its objects from its own stream. So shards never collide and give the same bytes as a
+single run: a shard takes whole rooms (room ``r`` with ``r % n == i``: no two machines render the
+same room), or with real backgrounds the folders ``f`` with ``f % n == i``. A rerun skips
+complete frames and rewrites partial ones. The settings of a
 dataset are recorded in ``camera/<split>/generate.json``; a rerun with other settings (another
 seed) stops with an error instead of mixing two datasets.
 """
@@ -253,6 +255,14 @@ def _write_frame_data(
     return frame_meta_lines(frame)
 
 
+def _shard_folders(count: int, shard: tuple[int, int], recipe: FrameRecipe) -> list[int]:
+    """The folders a shard makes: whole procedural rooms (each room is rendered by one machine
+    only), or every n-th folder when real backgrounds are used (one frame each)."""
+    index, shards = shard
+    group = 1 if recipe.backgrounds else recipe.folders_per_room
+    return [f for f in range(math.ceil(count / FRAMES_PER_FOLDER)) if (f // group) % shards == index]
+
+
 def generate_dataset(
     out_dir: str | Path,
     *,
@@ -277,7 +287,8 @@ def generate_dataset(
         seed: decides every frame.
         context: objects on the detected table (True) or the non-context baseline (False).
         workers: processes (each takes whole folders).
-        shard: (i, n): this run makes the folders f with f % n == i.
+        shard: (i, n): this run makes the folders of the rooms r with r % n == i (with
+            ``backgrounds``: the folders f with f % n == i).
         scale: image size relative to 640x480 (the CAMERA camera, rescaled).
         recipe: frame contents; the default ``FrameRecipe`` otherwise.
         meshes: a folder of mesh files (OBJ/PLY/GLB, or the public ``obj_models`` layout): the
@@ -306,14 +317,14 @@ def generate_dataset(
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise DataError(out, "exists and is not a folder")
+    folders = _shard_folders(count, shard, recipe)
     if recipe.backgrounds:  # every real frame this run uses must read (before anything is written)
         real = open_background_folder(recipe.backgrounds)
-        for i in sorted({f % len(real) for f in range(math.ceil(count / FRAMES_PER_FOLDER)) if f % shard[1] == shard[0]}):
+        for i in sorted({f % len(real) for f in folders}):
             real.frame(i)
     split_dir = out / "camera" / split
     _check_or_write_settings(split_dir, _settings(seed, context, scale, recipe))
 
-    folders = [f for f in range(math.ceil(count / FRAMES_PER_FOLDER)) if f % shard[1] == shard[0]]
     total = sum(min(FRAMES_PER_FOLDER, count - f * FRAMES_PER_FOLDER) for f in folders)
     args = [(str(out), split, f, count, seed, context, scale, recipe) for f in folders]
     start = time.perf_counter()
