@@ -43,6 +43,30 @@ def _cmd_gt_poses(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_check(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .io.atomic import atomic_write_text
+    from .predict_dataset import find_gts_dir
+    from .synth.consistency import check_consistency
+
+    data = Path(args.data)
+    gts = args.gts or (find_gts_dir(data) if data.is_dir() else None)
+    if gts is None:
+        raise NocsError(f"{data}: no gts folder next to the data; give --gts DIR")
+    summary = check_consistency(data, gts, seed=args.seed, progress=True).summary()
+    text = json.dumps(summary, indent=2)
+    print(text)
+    if args.json:
+        atomic_write_text(args.json, text + "\n")
+        print(f"wrote {args.json}", file=sys.stderr)
+    if not summary["agrees"]:
+        print(f"the files disagree with the GT: median rotation {summary['rotation_deg']['median']:.2f} deg, "
+              f"translation {summary['translation_mm']['median']:.2f} mm", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _cmd_generate(args: argparse.Namespace) -> int:
     from .synth.generate import generate_dataset, parse_shard
 
@@ -256,6 +280,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="obj_models folder for the box extents (default: found next to the data; else the fitted extents)",
     )
     p.set_defaults(func=_cmd_gt_poses)
+
+    p = sub.add_parser(
+        "check",
+        help="re-fit GT poses from a dataset's files and compare them with its GT pickles",
+        description="Fit every GT object's pose from its coord.png + depth.png inside mask.png (all read "
+        "through the project's reader) and compare it with the GT pickle: medians and 90th percentiles of the "
+        "rotation, translation and scale errors as JSON. Exit code 1 when the medians exceed 1 deg or 5 mm "
+        "(the NOCS maps, masks, depth, intrinsics and poses do not agree).",
+    )
+    p.add_argument("data", metavar="DATA", help="dataset root, split or frame folder (CAMERA or REAL275 layout)")
+    p.add_argument("--gts", metavar="DIR", help="GT pickles (default: the gts folder next to the data)")
+    p.add_argument("--seed", type=int, default=0, help="RANSAC seed (default 0)")
+    p.add_argument("--json", metavar="FILE", help="also write the JSON to FILE")
+    p.set_defaults(func=_cmd_check)
 
     p = sub.add_parser(
         "generate",

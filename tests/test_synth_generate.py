@@ -65,6 +65,30 @@ def test_poses_refit_from_the_files_match_the_ground_truth(generated):
     assert summary["scale_percent"]["median"] < 1.0
 
 
+def test_check_command_reports_agreement_and_catches_a_disagreeing_depth(generated, tmp_path, capsys):
+    import json
+    import shutil
+
+    from nocs_studio.io.nocs_files import read_depth, write_depth
+
+    out = tmp_path / "check.json"
+    assert main(["check", str(generated), "--json", str(out)]) == 0
+    summary = json.loads(out.read_text())
+    assert summary["agrees"] and summary["objects"] >= 2 * COUNT and summary["translation_mm"]["median"] < 5.0
+    assert json.loads(capsys.readouterr().out) == summary
+    # depth 10% too far: the NOCS maps no longer agree with the poses -> exit code 1 and a line why
+    bad = tmp_path / "bad"
+    shutil.copytree(generated, bad)
+    for path in (bad / "camera" / "val").rglob("*_depth.png"):
+        write_depth(path, read_depth(path) * 1.1)
+    assert main(["check", str(bad / "camera" / "val")]) == 1
+    assert "disagree" in capsys.readouterr().err
+    # no GT next to the data: one clear error
+    shutil.rmtree(bad / "gts")
+    assert main(["check", str(bad)]) == 2
+    assert "--gts" in capsys.readouterr().err
+
+
 def test_context_objects_stand_upright_on_one_plane(generated):
     dataset = open_nocs_dataset(generated / "camera" / "val", gts_dir=generated / "gts")
     ups = np.array([inst.pose.rotation[:, 1] for inst in dataset[0].gt.objects()])

@@ -12,9 +12,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import DataError
 from ..geometry import backproject, fit_similarity, rotation_angle_deg
 from ..io.dataset import open_nocs_dataset
 from ..io.nocs_files import read_coord, read_depth, read_mask
+
+
+MEDIAN_LIMITS = {"rotation_deg": 1.0, "translation_mm": 5.0}
+"""Median errors under which a dataset's files agree with its GT (``nocs-studio check``)."""
 
 
 @dataclass(frozen=True)
@@ -34,24 +39,34 @@ class ConsistencyReport:
     frames: int
 
     def summary(self) -> dict:
-        """Medians and 90th percentiles, JSON-ready."""
+        """Medians and 90th percentiles, and whether the medians are within ``MEDIAN_LIMITS``; JSON-ready."""
         def stats(values: np.ndarray) -> dict:
             return {"median": float(np.median(values)), "p90": float(np.percentile(values, 90))} if len(values) else {}
 
+        errors = {"rotation_deg": self.rotation_deg, "translation_mm": 1000.0 * self.translation_m}
         return {
             "frames": self.frames,
             "objects": int(len(self.rotation_deg)),
             "rotation_deg": stats(self.rotation_deg),
-            "translation_mm": stats(1000.0 * self.translation_m),
+            "translation_mm": stats(errors["translation_mm"]),
             "scale_percent": stats(100.0 * np.abs(self.scale_rel)),
+            "median_limits": MEDIAN_LIMITS,
+            "agrees": bool(len(self.rotation_deg)) and all(float(np.median(errors[k])) <= v for k, v in MEDIAN_LIMITS.items()),
         }
 
 
-def check_consistency(split_dir: str | Path, gts_dir: str | Path, *, min_pixels: int = 50, seed: int = 0) -> ConsistencyReport:
-    """Re-fit every GT object of a generated split from its files and compare with its GT pose."""
+def check_consistency(split_dir: str | Path, gts_dir: str | Path, *, min_pixels: int = 50, seed: int = 0,
+                      progress: bool = False) -> ConsistencyReport:
+    """Re-fit every GT object of a generated split from its files and compare with its GT pose.
+
+    Raises:
+        DataError: the data or GT folder does not open, or no frame has a GT pose to compare.
+    """
+    from tqdm import tqdm
+
     dataset = open_nocs_dataset(split_dir, gts_dir=gts_dir)
     rotation, translation, scale = [], [], []
-    for index in range(len(dataset)):
+    for index in tqdm(range(len(dataset)), unit="frame", desc="check", disable=not progress):
         frame = dataset[index]
         files = dataset.files(index)
         ids = read_mask(files.mask)
@@ -70,4 +85,6 @@ def check_consistency(split_dir: str | Path, gts_dir: str | Path, *, min_pixels:
             rotation.append(float(rotation_angle_deg(fit.rotation, gt.rotation)))
             translation.append(float(np.linalg.norm(fit.translation - gt.translation)))
             scale.append(fit.scale / gt.scale - 1.0)
+    if not rotation:
+        raise DataError(gts_dir, f"no GT pose of an object with {min_pixels}+ depth pixels in {len(dataset)} frames of {split_dir}")
     return ConsistencyReport(np.array(rotation), np.array(translation), np.array(scale), len(dataset))
