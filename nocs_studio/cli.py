@@ -61,8 +61,10 @@ def _cmd_check(args: argparse.Namespace) -> int:
         atomic_write_text(args.json, text + "\n")
         print(f"wrote {args.json}", file=sys.stderr)
     if not summary["agrees"]:
-        print(f"the files disagree with the GT: median rotation {summary['rotation_deg']['median']:.2f} deg, "
-              f"translation {summary['translation_mm']['median']:.2f} mm", file=sys.stderr)
+        rotation, translation = summary["rotation_deg"]["median"], summary["translation_mm"]["median"]
+        print(f"the files disagree with the GT: median rotation {rotation if rotation is None else f'{rotation:.2f}'} deg, "
+              f"translation {translation if translation is None else f'{translation:.2f}'} mm "
+              f"({summary['unfitted_objects']} of {summary['objects']} objects give no fit)", file=sys.stderr)
         return 1
     return 0
 

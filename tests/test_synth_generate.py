@@ -83,6 +83,16 @@ def test_check_command_reports_agreement_and_catches_a_disagreeing_depth(generat
         write_depth(path, read_depth(path) * 1.1)
     assert main(["check", str(bad / "camera" / "val")]) == 1
     assert "disagree" in capsys.readouterr().err
+    # a constant NOCS map gives no fit at all: counted, and the medians are beyond any limit
+    from nocs_studio.io.nocs_files import read_coord, write_coord
+
+    for path in (bad / "camera" / "val").rglob("*_coord.png"):
+        write_coord(path, np.full_like(read_coord(path), 0.5), np.ones(read_coord(path).shape[:2], bool))
+    out = tmp_path / "constant.json"
+    assert main(["check", str(bad), "--json", str(out)]) == 1
+    summary = json.loads(out.read_text())
+    assert summary["unfitted_objects"] == summary["objects"] > 0 and summary["rotation_deg"]["median"] is None
+    assert "give no fit" in capsys.readouterr().err
     # no GT next to the data: one clear error
     shutil.rmtree(bad / "gts")
     assert main(["check", str(bad)]) == 2

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError
-from ..geometry import backproject, fit_similarity, rotation_angle_deg
+from ..geometry import FitError, backproject, fit_similarity, rotation_angle_deg
 from ..io.dataset import open_nocs_dataset
 from ..io.nocs_files import read_coord, read_depth, read_mask
 
@@ -27,7 +27,8 @@ class ConsistencyReport:
     """Per-object errors of the re-fitted poses (objects with at least ``min_pixels`` depth pixels).
 
     Attributes:
-        rotation_deg: (N,) geodesic rotation error (full rotation, symmetric classes too).
+        rotation_deg: (N,) geodesic rotation error (full rotation, symmetric classes too); the
+            errors of an object whose files give no fit (``FitError``) are infinite.
         translation_m: (N,) translation error.
         scale_rel: (N,) relative scale error.
         frames: frames checked.
@@ -41,12 +42,19 @@ class ConsistencyReport:
     def summary(self) -> dict:
         """Medians and 90th percentiles, and whether the medians are within ``MEDIAN_LIMITS``; JSON-ready."""
         def stats(values: np.ndarray) -> dict:
-            return {"median": float(np.median(values)), "p90": float(np.percentile(values, 90))} if len(values) else {}
+            def number(value: float) -> float | None:  # None (JSON null) for a failed fit's infinity
+                return float(value) if np.isfinite(value) else None
+
+            if not len(values):
+                return {}
+            with np.errstate(invalid="ignore"):  # interpolating between infinities
+                return {"median": number(np.median(values)), "p90": number(np.percentile(values, 90))}
 
         errors = {"rotation_deg": self.rotation_deg, "translation_mm": 1000.0 * self.translation_m}
         return {
             "frames": self.frames,
             "objects": int(len(self.rotation_deg)),
+            "unfitted_objects": int(np.isinf(self.rotation_deg).sum()),
             "rotation_deg": stats(self.rotation_deg),
             "translation_mm": stats(errors["translation_mm"]),
             "scale_percent": stats(100.0 * np.abs(self.scale_rel)),
@@ -78,7 +86,11 @@ def check_consistency(split_dir: str | Path, gts_dir: str | Path, *, min_pixels:
             points, (rows, cols) = backproject(depth, frame.intrinsics, ids == inst.instance_id)
             if len(points) < min_pixels:
                 continue
-            fit = fit_similarity(nocs[rows, cols], points, rng=seed)
+            try:
+                fit = fit_similarity(nocs[rows, cols], points, rng=seed)
+            except FitError:  # no pose from the files at all: an error beyond any limit
+                rotation.append(np.inf), translation.append(np.inf), scale.append(np.inf)
+                continue
             gt = inst.pose
             # the full rotation even for symmetric classes: generated NOCS maps are exact, so
             # they fix the yaw too (a stricter check than the evaluation's)
