@@ -159,11 +159,9 @@ class Predictor:
                  min_score: float = 0.0, fit_options: dict | None = None, max_detections: int | None = None):
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
-        if max_detections is not None:
-            if max_detections < 1:
-                raise ValueError(f"max_detections must be at least 1, got {max_detections}")
-            heads = model.roi_heads  # torchvision keeps the best-scoring ones after its NMS
-            heads.detections_per_img = min(heads.detections_per_img, int(max_detections))
+        if max_detections is not None and max_detections < 1:
+            raise ValueError(f"max_detections must be at least 1, got {max_detections}")
+        self.max_detections = max_detections
         self.min_score = float(min_score)
         self.device = resolve_device(device)
         self.model = model.to(self.device).eval()
@@ -194,12 +192,12 @@ class Predictor:
     def detect(self, rgbs: Sequence[np.ndarray], depths_m: Sequence[np.ndarray] | None = None):
         """The network alone on a batch: one ``ImagePrediction`` per image (no fitting).
 
-        Detections scoring below ``min_score`` are dropped inside the network, before its mask
-        and NOCS heads run on them.
+        Detections scoring below ``min_score``, and those past the best ``max_detections``, are
+        dropped inside the network, before its mask and NOCS heads run on them.
         """
         from .model.inference import predict as run_network
 
-        return run_network(self.model, rgbs, depths_m, min_score=self.min_score)
+        return run_network(self.model, rgbs, depths_m, min_score=self.min_score, max_detections=self.max_detections)
 
     def fit(self, prediction, depth_m: np.ndarray, intrinsics: Intrinsics) -> list[Detection]:
         """Fit a pose to every detection of one ``ImagePrediction``."""

@@ -227,8 +227,12 @@ def test_max_detections_keeps_the_best_ones_with_their_fits():
     depth = np.full((48, 64), 0.8, np.float32)
     everything = Predictor(model, device="cpu").predict(rgb, depth, K_SMALL)
     assert len(everything) > 3
+    heads_ran_on = []
+    hook = model.roi_heads.nocs_head.register_forward_hook(lambda m, inputs, out: heads_ran_on.append(len(out)))
     capped = Predictor(model, device="cpu", max_detections=3).predict(rgb, depth, K_SMALL)
-    assert model.roi_heads.detections_per_img == 3  # cut inside the network
+    hook.remove()
+    assert heads_ran_on == [3]  # cut inside the network, before the NOCS head
+    assert model.roi_heads.detections_per_img == 20  # the shared model's own cap is back
     assert len(capped) == 3
     for a, b in zip(capped, everything[:3]):
         assert a.class_id == b.class_id and a.score == b.score

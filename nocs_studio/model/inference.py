@@ -187,6 +187,7 @@ def predict(
     *,
     mask_threshold: float = 0.5,
     min_score: float = 0.0,
+    max_detections: int | None = None,
 ) -> list[ImagePrediction]:
     """Run ``model`` (switched to eval mode) on a batch of RGB images (and depth, for 4 channels).
 
@@ -202,6 +203,9 @@ def predict(
             threshold for this call (when above the model's own), so the mask and NOCS heads never
             run on them; the detections at or above it are exactly those without it (a box is
             suppressed by the NMS or the top-N cap only through higher-scoring boxes).
+        max_detections: if given (and below the model's own cap), at most this many detections
+            per image for this call: the best-scoring ones, the same as the first of an
+            uncapped call, before the mask and NOCS heads run.
     """
     config = getattr(model, "config", None)
     channels = config.input_channels if config is not None else 3
@@ -213,15 +217,19 @@ def predict(
     sizes = [(int(image.shape[-2]), int(image.shape[-1])) for image in images]
     model.eval()
     heads = model.roi_heads
-    own_threshold = heads.score_thresh
+    own_threshold, own_cap = heads.score_thresh, heads.detections_per_img
     # The roi heads keep float32 scores > threshold (compared in float32): the largest float32
     # below min_score keeps those >= min_score, as numpy compares them with it.
     below = float(np.nextafter(np.float32(min_score), np.float32(-np.inf)))
     heads.score_thresh = max(own_threshold, below)
+    if max_detections is not None:
+        if max_detections < 1:
+            raise ValueError(f"max_detections must be at least 1, got {max_detections}")
+        heads.detections_per_img = min(own_cap, int(max_detections))
     try:
         results, net_sizes = _detections_on_network_grids(model, images)
     finally:
-        heads.score_thresh = own_threshold
+        heads.score_thresh, heads.detections_per_img = own_threshold, own_cap
     paste_threshold = model.transform.mask_threshold
     return [_image_prediction(r, net_size, size, paste_threshold=paste_threshold, mask_threshold=mask_threshold)
             for r, net_size, size in zip(results, net_sizes, sizes)]
