@@ -44,26 +44,26 @@ def _cmd_gt_poses(args: argparse.Namespace) -> int:
 
 
 def _cmd_check(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from .io.atomic import atomic_write_text
-    from .predict_dataset import find_gts_dir
+    from .io.dataset import find_gts_dir
     from .synth.consistency import check_consistency
 
-    data = Path(args.data)
-    gts = args.gts or (find_gts_dir(data) if data.is_dir() else None)
+    gts = args.gts if args.gts is not None else find_gts_dir(args.data)
     if gts is None:
-        raise NocsError(f"{data}: no gts folder next to the data; give --gts DIR")
-    summary = check_consistency(data, gts, seed=args.seed, progress=True).summary()
+        raise NocsError(f"{args.data}: no gts folder next to the data; give --gts DIR")
+    summary = check_consistency(args.data, gts, seed=args.seed, progress=True).summary()
     text = json.dumps(summary, indent=2)
     print(text)
     if args.json:
         atomic_write_text(args.json, text + "\n")
         print(f"wrote {args.json}", file=sys.stderr)
     if not summary["agrees"]:
-        rotation, translation = summary["rotation_deg"]["median"], summary["translation_mm"]["median"]
-        print(f"the files disagree with the GT: median rotation {rotation if rotation is None else f'{rotation:.2f}'} deg, "
-              f"translation {translation if translation is None else f'{translation:.2f}'} mm "
+        def median(key: str) -> str:  # None: more than half the objects give no fit
+            value = summary[key]["median"]
+            return "none" if value is None else f"{value:.2f}"
+
+        print(f"the files disagree with the GT: median rotation {median('rotation_deg')} deg, "
+              f"translation {median('translation_mm')} mm "
               f"({summary['unfitted_objects']} of {summary['objects']} objects give no fit)", file=sys.stderr)
         return 1
     return 0

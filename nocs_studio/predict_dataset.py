@@ -43,14 +43,6 @@ class PredictSummary:
     out_dir: Path
 
 
-def find_gts_dir(data: Path) -> Path | None:
-    """The ``gts`` folder next to the ``camera`` / ``real`` folders that ``data`` lies in, if any."""
-    for folder in (data, *data.resolve().parents[:3]):
-        if (folder / "gts").is_dir() and ((folder / "camera").is_dir() or (folder / "real").is_dir()):
-            return folder / "gts"
-    return None
-
-
 def _mask_box_yxyx(mask: np.ndarray) -> np.ndarray:
     rows, cols = np.nonzero(mask)
     if len(rows) == 0:
@@ -158,7 +150,7 @@ def predict_dataset(
     Raises:
         NocsError: a bad argument; DataError: unreadable data or checkpoint.
     """
-    from .io.dataset import open_nocs_dataset
+    from .io.dataset import find_gts_dir, open_nocs_dataset
 
     if method not in METHODS:
         raise NocsError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
@@ -169,7 +161,7 @@ def predict_dataset(
     if method != "oracle" and not gt_masks and checkpoint is None:
         raise NocsError(f"--method {method} needs a model checkpoint (--model CKPT)")
     data = Path(data)
-    if gts_dir is None and data.is_dir():
+    if gts_dir is None:
         gts_dir = find_gts_dir(data)
     dataset = open_nocs_dataset(data, gts_dir=gts_dir, intrinsics=intrinsics)
     if batch_size < 1:

@@ -281,3 +281,13 @@ def test_unusual_image_size_and_explicit_intrinsics(tmp_path):
     custom = Intrinsics(500.0, 500.0, 249.5, 249.5, 500, 500)
     frame = open_nocs_dataset(folder, intrinsics=custom)[0]
     assert frame.intrinsics == custom.scaled(0.1)
+
+
+def test_find_gts_dir_from_any_level_of_a_dataset(tiny_camera_dataset, tmp_path):
+    from nocs_studio.io.dataset import find_gts_dir
+
+    gts = tiny_camera_dataset / "gts"
+    for level in (tiny_camera_dataset, tiny_camera_dataset / "camera" / "val", tiny_camera_dataset / "camera" / "val" / "00000"):
+        assert find_gts_dir(level) == gts
+    assert find_gts_dir(tiny_camera_dataset / "camera" / "val" / "00000" / "0000_color.png") is None  # not a folder
+    assert find_gts_dir(tmp_path) is None  # no dataset around it

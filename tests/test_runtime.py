@@ -49,18 +49,28 @@ def test_the_predictor_keeps_one_blas_limit_over_network_and_fits(monkeypatch):
     from nocs_studio.model import build_model
     from nocs_studio.pipeline import Predictor
 
+    from threadpoolctl import threadpool_limits
+
     torch.manual_seed(0)
-    predictor = Predictor(build_model("cpu", min_size=48, max_size=64, box_score_thresh=0.0), device="cpu")
-    np.ones((2, 2)) @ np.ones((2, 2))
-    before = _blas_threads()
+    predictor = Predictor(build_model("cpu", min_size=48, max_size=64, box_score_thresh=0.0), device="cpu",
+                          batch_size=2)
     seen = []
-    detect, fit = predictor.detect, predictor.fit
-    monkeypatch.setattr(predictor, "detect", lambda *a: (seen.append(("detect", _blas_threads())), detect(*a))[1])
-    monkeypatch.setattr(predictor, "fit", lambda *a: (seen.append(("fit", _blas_threads())), fit(*a))[1])
+
+    def recording(method):
+        def call(*args):
+            seen.append((method.__name__, _blas_threads()))
+            return method(*args)
+        return call
+
+    monkeypatch.setattr(predictor, "detect", recording(predictor.detect))
+    monkeypatch.setattr(predictor, "fit", recording(predictor.fit))
     rng = np.random.default_rng(0)
     frames = [rng.integers(0, 255, (48, 64, 3), dtype=np.uint8) for _ in range(3)]
-    predictor.batch_size = 2
-    predictor.predict_batch(frames, [np.full((48, 64), 0.8, np.float32)] * 3, Intrinsics(60, 60, 32, 24, 64, 48))
+    np.ones((2, 2)) @ np.ones((2, 2))  # numpy's BLAS is loaded
+    with threadpool_limits(limits=2, user_api="blas"):  # more than one outside, on any machine
+        before = _blas_threads()
+        predictor.predict_batch(frames, [np.full((48, 64), 0.8, np.float32)] * 3, Intrinsics(60, 60, 32, 24, 64, 48))
+        assert _blas_threads() == before
+    assert set(before) == {2}
     assert [name for name, _ in seen] == ["detect", "fit", "fit", "detect", "fit"]
     assert all(set(threads) == {1} for _, threads in seen)
-    assert _blas_threads() == before

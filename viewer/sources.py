@@ -31,17 +31,6 @@ class FrameSource(Protocol):
     def load(self, index: int) -> Frame: ...
 
 
-def find_gts_dir(root: Path) -> Path | None:
-    """The ``gts`` folder of the dataset ``root`` lies in: ``<data>/gts`` next to ``<data>/camera`` or ``real``.
-
-    ``root`` may be the data root or a split / frame folder below it (up to three levels).
-    """
-    for folder in (root, *root.resolve().parents[:3]):
-        if (folder / "gts").is_dir() and ((folder / "camera").is_dir() or (folder / "real").is_dir()):
-            return folder / "gts"
-    return None
-
-
 class NocsDatasetSource:
     """The public CAMERA / REAL275 layouts (``nocs_studio.io.dataset``), GT poses from ``gts_dir``.
 
@@ -53,7 +42,7 @@ class NocsDatasetSource:
     kind = "NOCS dataset"
 
     def __init__(self, root: str | Path, *, gts_dir: str | Path | None = None):
-        from nocs_studio.io.dataset import open_nocs_dataset
+        from nocs_studio.io.dataset import find_gts_dir, open_nocs_dataset
 
         self.root = Path(root)
         self.dataset = open_nocs_dataset(root, gts_dir=gts_dir if gts_dir is not None else find_gts_dir(self.root))

@@ -390,6 +390,21 @@ def _match_poses(
     return poses
 
 
+def find_gts_dir(data: str | os.PathLike) -> Path | None:
+    """The ``gts`` folder next to the ``camera`` / ``real`` folders that ``data`` lies in, if any.
+
+    ``data`` may be the dataset root or a split / frame folder below it (up to three levels); a
+    path that is not a folder has none.
+    """
+    data = Path(data)
+    if not data.is_dir():
+        return None
+    for folder in (data, *data.resolve().parents[:3]):
+        if (folder / "gts").is_dir() and ((folder / "camera").is_dir() or (folder / "real").is_dir()):
+            return folder / "gts"
+    return None
+
+
 def open_nocs_dataset(
     path: str | os.PathLike,
     *,

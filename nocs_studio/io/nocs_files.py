@@ -138,7 +138,7 @@ def read_depth(path: str | os.PathLike) -> np.ndarray:
 def _depth_to_mm(depth_m: np.ndarray, *, no_depth: int, limit_mm: int) -> np.ndarray:
     depth_m = np.asarray(_check_2d(depth_m, "depth_m"), dtype=np.float64)
     valid = (depth_m > 0) & (depth_m < np.inf)  # finite and positive (NaN compares False)
-    # whole-image operations instead of masked gathers and scatters: ~3x faster, same codes
+    # whole-image operations instead of masked gathers and scatters: ~1.5x faster, same codes
     mm = np.floor(np.where(valid, depth_m, 0.0) * 1000.0 + 0.5)
     if mm.max() >= limit_mm:
         raise ValueError(f"depth beyond {(limit_mm - 1) / 1000:g} m cannot be stored in this format")

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import DataError
 from ..geometry import FitError, backproject, fit_similarity, rotation_angle_deg
-from ..io.dataset import open_nocs_dataset
+from ..io.dataset import find_gts_dir, open_nocs_dataset
 from ..io.nocs_files import read_coord, read_depth, read_mask
 
 
@@ -50,28 +50,37 @@ class ConsistencyReport:
             with np.errstate(invalid="ignore"):  # interpolating between infinities
                 return {"median": number(np.median(values)), "p90": number(np.percentile(values, 90))}
 
-        errors = {"rotation_deg": self.rotation_deg, "translation_mm": 1000.0 * self.translation_m}
-        return {
+        summary = {
             "frames": self.frames,
             "objects": int(len(self.rotation_deg)),
             "unfitted_objects": int(np.isinf(self.rotation_deg).sum()),
             "rotation_deg": stats(self.rotation_deg),
-            "translation_mm": stats(errors["translation_mm"]),
+            "translation_mm": stats(1000.0 * self.translation_m),
             "scale_percent": stats(100.0 * np.abs(self.scale_rel)),
             "median_limits": MEDIAN_LIMITS,
-            "agrees": bool(len(self.rotation_deg)) and all(float(np.median(errors[k])) <= v for k, v in MEDIAN_LIMITS.items()),
         }
+        medians = [summary[key].get("median") for key in MEDIAN_LIMITS]
+        summary["agrees"] = all(m is not None and m <= limit for m, limit in zip(medians, MEDIAN_LIMITS.values()))
+        return summary
 
 
-def check_consistency(split_dir: str | Path, gts_dir: str | Path, *, min_pixels: int = 50, seed: int = 0,
-                      progress: bool = False) -> ConsistencyReport:
-    """Re-fit every GT object of a generated split from its files and compare with its GT pose.
+def check_consistency(split_dir: str | Path, gts_dir: str | Path | None = None, *, min_pixels: int = 50,
+                      seed: int = 0, progress: bool = False) -> ConsistencyReport:
+    """Re-fit every GT object of a dataset from its files and compare with its GT pose.
+
+    Args:
+        split_dir: the data (dataset root, split or frame folder).
+        gts_dir: its GT pickles (default: the ``gts`` folder next to the data).
 
     Raises:
-        DataError: the data or GT folder does not open, or no frame has a GT pose to compare.
+        DataError: the data or GT folder does not open, there is no GT folder, or no frame has a
+            GT pose to compare.
     """
     from tqdm import tqdm
 
+    gts_dir = gts_dir if gts_dir is not None else find_gts_dir(split_dir)
+    if gts_dir is None:
+        raise DataError(split_dir, "no gts folder next to the data (give the GT folder)")
     dataset = open_nocs_dataset(split_dir, gts_dir=gts_dir)
     rotation, translation, scale = [], [], []
     for index in tqdm(range(len(dataset)), unit="frame", desc="check", disable=not progress):
@@ -89,14 +98,15 @@ def check_consistency(split_dir: str | Path, gts_dir: str | Path, *, min_pixels:
             try:
                 fit = fit_similarity(nocs[rows, cols], points, rng=seed)
             except FitError:  # no pose from the files at all: an error beyond any limit
-                rotation.append(np.inf), translation.append(np.inf), scale.append(np.inf)
-                continue
-            gt = inst.pose
-            # the full rotation even for symmetric classes: generated NOCS maps are exact, so
-            # they fix the yaw too (a stricter check than the evaluation's)
-            rotation.append(float(rotation_angle_deg(fit.rotation, gt.rotation)))
-            translation.append(float(np.linalg.norm(fit.translation - gt.translation)))
-            scale.append(fit.scale / gt.scale - 1.0)
+                errors = (np.inf, np.inf, np.inf)
+            else:
+                gt = inst.pose
+                # the full rotation even for symmetric classes: generated NOCS maps are exact, so
+                # they fix the yaw too (a stricter check than the evaluation's)
+                errors = (float(rotation_angle_deg(fit.rotation, gt.rotation)),
+                          float(np.linalg.norm(fit.translation - gt.translation)), fit.scale / gt.scale - 1.0)
+            for values, error in zip((rotation, translation, scale), errors):
+                values.append(error)
     if not rotation:
         raise DataError(gts_dir, f"no GT pose of an object with {min_pixels}+ depth pixels in {len(dataset)} frames of {split_dir}")
     return ConsistencyReport(np.array(rotation), np.array(translation), np.array(scale), len(dataset))

@@ -18,11 +18,9 @@ class Validator:
     """
 
     def __init__(self, path: str | Path, *, frames: int, protocol: str = "exact"):
-        from ..io.dataset import open_nocs_dataset
-        from ..predict_dataset import find_gts_dir
+        from ..io.dataset import find_gts_dir, open_nocs_dataset
 
-        path = Path(path)
-        self.dataset = open_nocs_dataset(path, gts_dir=find_gts_dir(path) if path.is_dir() else None)
+        self.dataset = open_nocs_dataset(path, gts_dir=find_gts_dir(path))
         self.frames = min(frames, len(self.dataset))
         self.protocol = protocol
 
