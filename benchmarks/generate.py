@@ -6,7 +6,8 @@ background rooms, plane detection, placement, raycasting, compositing, PNG/pickl
 and, with several workers, their process start-up (each imports open3d and builds its shapes).
 
 Figure: images per second with 2 workers. Baseline: the same frames with 1 worker, measured in
-the same run (the ratio is the speed-up from the second core). Both datasets must be
+the same run (the ratio is the speed-up from the second core), after the 2-worker run: that one
+starts its workers as a fresh ``nocs-studio generate`` does (``worker_start_method``). Both datasets must be
 byte-identical (the worker count must not change the data); the JSON says whether they are.
 On a shared machine the wall-clock figures follow the load (reported); the CPU seconds per
 image (this process, its threads and its worker processes) do not.
@@ -21,7 +22,7 @@ import tempfile
 from pathlib import Path
 
 from nocs_studio.io.meta import read_meta
-from nocs_studio.synth.generate import generate_dataset, worker_threads
+from nocs_studio.synth.generate import generate_dataset, worker_start_method, worker_threads
 
 GOAL = {"images_per_second_2_workers": 10.0}
 
@@ -59,8 +60,11 @@ def run(*, quick: bool) -> dict:
     frames = 20 if quick else 100
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="nocs-bench-generate-") as tmp:
-        one, cpu_one, fewest_one = _timed_run(Path(tmp) / "one", frames=frames, workers=1)
+        # 2 workers first: like a `nocs-studio generate` process, this one has not loaded open3d
+        # yet, so its workers fork (start with its imports) instead of spawning
+        start_method = worker_start_method()
         two, cpu_two, fewest_two = _timed_run(Path(tmp) / "two", frames=frames, workers=2)
+        one, cpu_one, fewest_one = _timed_run(Path(tmp) / "one", frames=frames, workers=1)
         identical = _digest(Path(tmp) / "one") == _digest(Path(tmp) / "two")
     return {
         "figure": {"images_per_second": round(two, 3), "what": f"generate {frames} frames 640x480, 2 workers"},
@@ -75,6 +79,7 @@ def run(*, quick: bool) -> dict:
         # each of the 2 workers raycasts, blurs and multiplies on this many threads (its share
         # of the cores: no oversubscription); the 1-worker run uses all of them
         "threads_per_worker": worker_threads(2),
+        "worker_start": start_method,
         # CPU time does not depend on what else runs on the machine; 2 free cores would give
         # about 2 / cpu_seconds_per_image images per second
         "cpu_seconds_per_image": {"1_worker": round(cpu_one, 3), "2_workers": round(cpu_two, 3)},

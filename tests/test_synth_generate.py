@@ -118,6 +118,30 @@ def test_same_seed_same_bytes_and_shards_do_not_collide(generated, tmp_path):
     assert _digests(tmp_path / "shards") == _digests(tmp_path / "single")
 
 
+def test_forked_workers_give_the_same_bytes(generated, tmp_path):
+    """A fresh process (open3d not loaded) forks its workers; they write what one process writes."""
+    import subprocess
+    import sys
+
+    script = (
+        "import sys; from nocs_studio.synth.generate import generate_dataset, worker_start_method; "
+        "print(worker_start_method()); "
+        f"generate_dataset(sys.argv[1], workers=2, **{ARGS!r})"
+    )
+    done = subprocess.run([sys.executable, "-c", script, str(tmp_path / "forked")], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["fork"]
+    assert _digests(tmp_path / "forked") == _digests(generated)
+
+
+def test_a_process_that_loaded_open3d_spawns_its_workers():
+    import open3d  # noqa: F401  (its thread pools would not survive a fork)
+
+    from nocs_studio.synth.generate import worker_start_method
+
+    assert worker_start_method() == "spawn"
+
+
 def test_shards_take_whole_rooms():
     from dataclasses import replace
 
@@ -242,16 +266,22 @@ def _thread_share(expected: int) -> tuple[int, int]:
 
     from nocs_studio.synth.raycasting import ray_threads
 
+    from threadpoolctl import threadpool_info
+
     limits = {os.environ.get(name) for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
-    ok = ray_threads() == expected and cv2.getNumThreads() == expected and limits == {str(expected)}
+    blas = {pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"}
+    ok = ray_threads() == expected and cv2.getNumThreads() == expected and limits == {str(expected)} and blas <= {expected}
     return int(ok), int(not ok)
 
 
-def test_each_worker_gets_its_share_of_the_threads(monkeypatch):
+@pytest.mark.parametrize("start", ["spawn", "fork"])
+def test_each_worker_gets_its_share_of_the_threads(monkeypatch, start):
     import os
 
+    from nocs_studio.synth import generate
     from nocs_studio.synth.generate import run_jobs, worker_threads
 
+    monkeypatch.setattr(generate, "worker_start_method", lambda: start)  # the job uses no open3d pool
     class Bar:
         def update(self, n):
             pass

@@ -251,8 +251,8 @@ def test_shadow_receivers_hold_every_shadowed_pixel():
 
 def test_block_sampled_shadows_match_full_shadow_rays():
     """One shadow ray per 2x2 block: exact on the traced pixels, the same shadows up to their edges."""
-    from nocs_studio.synth.render import _ObjectScene, block_visibility
-    from nocs_studio.synth.shading import visibility
+    from nocs_studio.synth.render import _block_blocked, _ObjectScene, block_visibility
+    from nocs_studio.synth.shading import facing_lights, visibility
 
     lighting = Lighting((Light(np.array([-0.6, -1.0, 0.8]), np.full(3, 0.7)), Light(np.array([0.5, -1.4, 1.8]), np.full(3, 0.3))), np.full(3, 0.15), UP)
     table = _plane_background([0.0, -1.0, 0.0], 0.3, lighting=lighting)
@@ -272,6 +272,44 @@ def test_block_sampled_shadows_match_full_shadow_rays():
     np.testing.assert_array_equal(blocks[:, top_left], full[:, top_left])
     assert (blocks != full).mean() < 0.01  # only along the shadow edges
     np.testing.assert_array_equal(block_visibility(scene, points, normals, lighting, mask, step=1), full)
+    # a pixel that may not share its block's rays (another surface) traces its own
+    facing = facing_lights(points, normals, lighting)
+    alone = _block_blocked(scene, points, normals, lighting, np.flatnonzero(mask), mask.shape, facing, 2, same=lambda i, t: np.zeros(len(i), bool))
+    np.testing.assert_array_equal(facing & ~alone, full)
+
+
+def test_objects_share_shadow_rays_within_a_surface(monkeypatch):
+    """Shadows cast on objects from 2x2 blocks: the same labels, and colours that differ from one
+    ray per pixel only along the shadow edges."""
+    from nocs_studio.synth import render as render_module
+
+    k = CAMERA_INTRINSICS.scaled(0.5)
+    lighting = Lighting((Light(np.array([1.2, -1.0, 0.9]), np.full(3, 0.8)),), np.full(3, 0.1), UP)
+    mug = _place(make_shape(MUG, 2), rotation_from_axis_angle([0.0, 1.0, 0.0], 0.6), [0.0, 0.0, 0.8])
+    wall = _place(_cube((0.05, 0.4, 0.3)), np.eye(3), [0.22, 0.0, 0.85], instance_id=2)  # between the mug and the light
+    alone = render([mug], k, lighting=lighting)
+    traced, rays = render_module.blocked_lights, []
+
+    def counting(scene, points, normals, lighting, trace=None):
+        rays.append(int(trace.sum()))
+        return traced(scene, points, normals, lighting, trace)
+
+    monkeypatch.setattr(render_module, "blocked_lights", counting)
+    full = {}
+    for step in (1, 2):
+        monkeypatch.setattr(render_module, "SHADOW_STEP", step)
+        rays.clear()
+        full[step] = render([mug, wall], k, lighting=lighting)
+        full[step, "rays"] = sum(rays)
+    one, blocks = full[1], full[2]
+    assert full[2, "rays"] < 0.45 * full[1, "rays"]
+    on_mug = one.instance_ids == 1
+    shadowed = on_mug & (one.rgb.astype(int).sum(axis=2) < alone.rgb.astype(int).sum(axis=2) - 30)
+    assert shadowed.sum() > 200  # the wall shadows the mug
+    for name in ("instance_ids", "nocs", "object_depth_m", "normals"):
+        np.testing.assert_array_equal(getattr(blocks, name), getattr(one, name))
+    differ = (blocks.rgb != one.rgb).any(axis=2)[one.instance_ids > 0]
+    assert differ.mean() < 0.03
 
 
 def test_srgb_table_gives_the_formula_codes():
@@ -346,13 +384,14 @@ def test_traced_pixels_hold_every_pixel_that_sees_an_object():
         _place(_cube(), np.eye(3), [0.3, 0.0, 0.25], instance_id=3),  # close, partly outside the view
     ]
     lighting = _lighting()
-    pixels = _object_pixels(objects, K)
-    everything = _ObjectScene(objects).trace(pixel_rays(K), lighting, np.arange(K.width * K.height))
+    scene = _ObjectScene(objects)
+    pixels = _object_pixels(scene.vertices, K)
+    everything = scene.trace(pixel_rays(K), lighting, np.arange(K.width * K.height), (K.height, K.width))
     assert len(everything.index) > 500
     assert np.isin(everything.index, pixels).all()  # no pixel that sees an object is skipped
     assert np.all(np.diff(pixels) > 0) and len(pixels) < 0.8 * K.width * K.height
     behind = _place(_cube(), np.eye(3), [0.0, 0.0, 0.05], instance_id=4)  # straddles the camera plane
-    assert len(_object_pixels(objects + [behind], K)) == K.width * K.height
+    assert len(_object_pixels(_ObjectScene(objects + [behind]).vertices, K)) == K.width * K.height
 
 
 def test_shade_matches_a_per_point_blinn_phong_reference():

@@ -195,3 +195,16 @@ def test_texture_noise_equals_the_64_bit_lattice_hash():
         weight = np.prod(np.where(np.array(d) == 1, f, 1.0 - f), axis=1)
         expected += weight * _reference_hash(*(corners + d).T, 9)
     np.testing.assert_allclose(value_noise(points, frequency, seed=9), expected, rtol=0, atol=1e-12)
+
+
+def test_sensor_noise_draws_a_standard_normal_from_its_quantile_table():
+    from nocs_studio.synth.sensor_noise import standard_normal
+
+    z = standard_normal(np.random.default_rng(0), (1000, 1000))
+    assert z.dtype == np.float32 and z.shape == (1000, 1000)
+    np.testing.assert_array_equal(z, standard_normal(np.random.default_rng(0), (1000, 1000)))
+    z = z.astype(np.float64)
+    assert abs(z.mean()) < 0.005 and z.std() == pytest.approx(1.0, abs=0.005)
+    assert (np.abs(z) > 2.0).mean() == pytest.approx(0.0455, abs=0.002)  # the normal's tails
+    assert (np.abs(z) > 3.0).mean() == pytest.approx(0.0027, abs=0.0003)
+    assert np.abs(z).max() < 4.4

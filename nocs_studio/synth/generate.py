@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -43,9 +44,10 @@ from .shapes.importer import open_mesh_library
 from .writer import FRAMES_PER_FOLDER, frame_files, frame_is_complete, frame_meta_lines, write_frame_data
 
 CONFIG_NAME = "generate.json"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 """Bumped whenever the same seed and settings give other frames (2: tiled room meshes move
-placements; 3: a procedural room serves ``folders_per_room`` folders)."""
+placements; 3: a procedural room serves ``folders_per_room`` folders; 4: objects' shadow rays
+on 2x2 blocks, sensor noise from a normal quantile table)."""
 _BACKGROUND, _FRAME, _FALLBACK = 0, 1, 2  # random stream tags
 
 
@@ -95,11 +97,29 @@ def _thread_environment(threads: int) -> Iterator[None]:
 
 
 def _start_worker(threads: int) -> None:
-    """A worker process's start: raycasts and OpenCV on ``threads`` threads (its share of the cores)."""
+    """A worker process's start: raycasts, OpenCV and BLAS on ``threads`` threads (its share of the cores)."""
     import cv2
+    from threadpoolctl import threadpool_limits
 
     set_ray_threads(threads)
     cv2.setNumThreads(threads)
+    # a forked worker inherits the BLAS that its parent loaded for every core (the thread
+    # variables are read only at load); outside a with-block the limit lasts
+    threadpool_limits(limits=threads, user_api="blas")
+
+
+def worker_start_method() -> str:
+    """How ``run_jobs`` starts its workers: ``fork`` while this process has not loaded open3d, else ``spawn``.
+
+    A forked worker starts with its parent's imports (numpy, scipy, trimesh, the engine: about
+    1.2 s of each worker's start-up, a tenth of a 100-frame run on 2 workers) instead of
+    importing them again. open3d is the exception: its raycasting thread pools do not survive
+    a fork, so a parent that has loaded it (a test session, a notebook that rendered) spawns
+    fresh workers, and a forked worker loads open3d itself.
+    """
+    from multiprocessing import get_all_start_methods
+
+    return "fork" if "open3d" not in sys.modules and "fork" in get_all_start_methods() else "spawn"
 
 
 def run_jobs(job, tasks: list[tuple], *, workers: int, bar) -> tuple[int, int]:
@@ -108,7 +128,8 @@ def run_jobs(job, tasks: list[tuple], *, workers: int, bar) -> tuple[int, int]:
 
     Each worker gets its share of the cores (``worker_threads``) for open3d raycasts, OpenCV,
     OpenMP and BLAS, whose thread pools otherwise each take every core: two workers on two
-    cores would run four threads or more and lose time switching and spinning.
+    cores would run four threads or more and lose time switching and spinning. Workers are
+    forked or spawned (``worker_start_method``); the data never depends on which.
     """
     written = skipped = 0
 
@@ -123,7 +144,7 @@ def run_jobs(job, tasks: list[tuple], *, workers: int, bar) -> tuple[int, int]:
     else:
         threads = worker_threads(workers)
         with _thread_environment(threads), ProcessPoolExecutor(
-            max_workers=workers, mp_context=get_context("spawn"), initializer=_start_worker, initargs=(threads,)
+            max_workers=workers, mp_context=get_context(worker_start_method()), initializer=_start_worker, initargs=(threads,)
         ) as pool:
             for future in as_completed([pool.submit(job, *task) for task in tasks]):
                 add(future.result())

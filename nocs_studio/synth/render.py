@@ -6,14 +6,16 @@ shaded (``shading``) with shadow rays, composited with the background by a depth
 optionally supersampled with extra rays per pixel (labels stay those of the pixel centre).
 
 Per frame, work is spent only where the objects change the image: camera rays inside the
-objects' projected boxes, shadow rays only for the lights a surface faces (all lights in one
-open3d call) and, on the background, only from pixels the objects can shadow; the rest of the
-colour image is the background's bytes. The objects' scene is rebuilt every frame (no cached
+hulls of the objects' projected vertices, shadow rays only for the lights a surface faces (all
+lights in one open3d call), one per 2x2 block of a surface (``SHADOW_STEP``) and, on the
+background, only from pixels the objects can shadow; the rest of the colour image is the
+background's bytes. The objects' scene is rebuilt every frame (no cached
 scene: ``annotate.render_labels`` keeps its own for sequences that reuse one).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -132,18 +134,21 @@ class _ObjectScene:
 
         self.objects = objects
         self.scene = new_scene()
+        self.vertices: list[np.ndarray] = []  # per object, (V, 3) float32 in the camera frame
         table: dict[int, int] = {}
         for index, obj in enumerate(objects):
             vertices = transform_points(obj.pose.rt, obj.shape.mesh.vertices).astype(np.float32)
+            self.vertices.append(vertices)
             faces = np.asarray(obj.shape.mesh.faces, dtype=np.uint32)
             gid = self.scene.add_triangles(o3d.core.Tensor(vertices), o3d.core.Tensor(faces))
             table[int(gid)] = index
         self._object_of_geometry = np.full(max(table, default=-1) + 1, -1, dtype=np.int64)
         self._object_of_geometry[list(table)] = list(table.values())
 
-    def trace(self, rays: np.ndarray, lighting: Lighting, pixels: np.ndarray) -> _Samples:
+    def trace(self, rays: np.ndarray, lighting: Lighting, pixels: np.ndarray, size: tuple[int, int]) -> _Samples:
         """Cast camera rays (origin at the camera) through ``pixels`` (ascending flat indices of
-        ``rays``) and shade the hits; returns the samples of the rays that hit."""
+        ``rays``, the rays of an image of ``size`` (H, W)) and shade the hits; returns the
+        samples of the rays that hit."""
         # np.take for rows: numpy's fancy indexing loops per element, ~4-10x slower on (N, 3)
         rays = np.take(rays, pixels, axis=0)
         result = cast(self.scene, packed_rays(0.0, rays))
@@ -190,29 +195,37 @@ class _ObjectScene:
         away = np.einsum("ij,ij->i", normals, points) >= 0
         normals[away] = face_normal[away]
         # shadow rays leave along the geometric normal, for the lights the shading normal faces
-        # (the lights that ``shade`` can use)
+        # (the lights that ``shade`` can use), one per block of a surface (``SHADOW_STEP``)
         facing = facing_lights(points, normals, lighting)
-        lit = facing & ~blocked_lights(self.scene, points, face_normal, lighting, facing)
+
+        def same_surface(point: np.ndarray, top_left: np.ndarray) -> np.ndarray:
+            return (obj_index[point] == obj_index[top_left]) & (np.abs(depth[point] - depth[top_left]) <= SHADOW_JOIN_DEPTH_M)
+
+        lit = facing & ~_block_blocked(self.scene, points, face_normal, lighting, index, size, facing, SHADOW_STEP, same=same_surface)
         color = shade(points, normals, albedo, specular, shininess, lighting, lit)
         return _Samples(index, depth, obj_index, nocs, normals, color, dropout, handle)
 
 
-def _object_pixels(objects: list[SceneObject], intrinsics: Intrinsics) -> np.ndarray:
+def _object_pixels(vertex_sets: list[np.ndarray], intrinsics: Intrinsics) -> np.ndarray:
     """Ascending flat indices of the pixels that may see an object (all if one is behind the camera).
 
-    An object projects inside the convex hull of its projected box corners (perspective maps
-    the convex box to a convex region); the hull, grown by a pixel, holds every pixel centre
-    that can see the object, with a quarter to a third fewer rays than its bounding rectangle.
+    Args:
+        vertex_sets: per object, its (V, 3) camera-frame vertices.
+
+    A mesh in front of the camera projects inside the convex hull of its projected vertices
+    (each triangle inside that of its corners); the hull, grown by a pixel, holds every pixel
+    centre that can see the object: a quarter fewer rays than the hull of its bounding box.
     """
     import cv2
 
     h, w = intrinsics.height, intrinsics.width
     inside = np.zeros((h, w), dtype=np.uint8)
-    for obj in objects:
-        corners = obj.pose.corners()
-        if np.any(corners[:, 2] <= 1e-6):
+    for vertices in vertex_sets:
+        if not len(vertices):
+            continue
+        if np.any(vertices[:, 2] <= 1e-6):
             return np.arange(h * w)
-        uv = project(corners, intrinsics)
+        uv = project(vertices.astype(np.float64), intrinsics)
         if np.abs(uv).max() < 1e5:  # sub-pixel (1/16) vertices in int32
             hull = cv2.convexHull(np.round(uv * 16.0).astype(np.int32))
             cv2.fillConvexPoly(inside, hull, 1, lineType=cv2.LINE_8, shift=4)
@@ -262,10 +275,14 @@ def shadow_receivers(objects: list[SceneObject], lighting: Lighting, background:
 
 
 SHADOW_STEP = 2
-"""Shadow rays of background surfaces are traced from one pixel per ``SHADOW_STEP`` x
-``SHADOW_STEP`` block (its top-left one), whose result the whole block shares: they cost as
-much as the rest of a frame, this needs a quarter of them, and shadow edges get 2 pixels
-coarse. Object pixels always get their own rays."""
+"""Shadow rays are traced from one pixel per ``SHADOW_STEP`` x ``SHADOW_STEP`` block of a
+surface (its top-left one), whose result the block shares: they cost more than the rest of a
+frame (on objects ~180 ns a ray: they start inside the objects' dense hierarchy), this needs
+about a third of them, and shadow edges get 2 pixels coarse."""
+
+SHADOW_JOIN_DEPTH_M = 0.005
+"""An object pixel shares its block's shadow rays only if the top-left pixel is on the same
+object within this depth (not a mug's handle in front of its body); else it traces its own."""
 
 
 def block_visibility(scene, points: np.ndarray, normals: np.ndarray, lighting: Lighting, mask: np.ndarray, *, step: int = SHADOW_STEP) -> np.ndarray:
@@ -284,28 +301,43 @@ def block_visibility(scene, points: np.ndarray, normals: np.ndarray, lighting: L
         (at an object's foot, a silhouette), so contact shadows stay whole.
     """
     facing = facing_lights(points, normals, lighting)
-    return facing & ~_block_blocked(scene, points, normals, lighting, mask, facing, step)
+    return facing & ~_block_blocked(scene, points, normals, lighting, np.flatnonzero(mask), mask.shape, facing, step)
 
 
-def _block_blocked(scene, points: np.ndarray, normals: np.ndarray, lighting: Lighting, mask: np.ndarray, facing: np.ndarray, step: int) -> np.ndarray:
-    """``blocked_lights`` of the pixels of ``mask``, traced on one pixel per ``step`` block (see ``block_visibility``)."""
-    h, w = mask.shape
-    flat = np.flatnonzero(mask)
+def _block_blocked(
+    scene, points: np.ndarray, normals: np.ndarray, lighting: Lighting, flat: np.ndarray, size: tuple[int, int],
+    facing: np.ndarray, step: int, *, same: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+) -> np.ndarray:
+    """``blocked_lights`` of ``points`` at the pixels ``flat`` (ascending flat indices in an image of
+    ``size``), traced on one pixel per ``step`` block (see ``block_visibility``).
+
+    A point shares the result of its block's top-left pixel when that one is among the points
+    and ``same(points, top_left_points)`` (index arrays into ``points``) holds for the pair
+    (default: always); otherwise it traces for itself.
+    """
+    h, w = size
     if step == 1 or len(flat) == 0:
         return blocked_lights(scene, points, normals, lighting, facing)
     rows, cols = np.divmod(flat, w)
     blocks_wide = -(-w // step)
-    block = (rows // step) * blocks_wide + cols // step  # per point of the mask
+    blocks = -(-h // step) * blocks_wide
+    block = (rows // step) * blocks_wide + cols // step  # per point
     # index arrays, not masks: each is used on every light's row
     shares = np.flatnonzero((rows % step == 0) & (cols % step == 0))  # a block's top-left: traces for its block
-    joining = mask[::step, ::step].reshape(-1)[block]  # its block's top-left is in the mask: shares that one's
+    top_left = np.full(blocks, -1, dtype=np.int64)
+    top_left[block[shares]] = shares
+    top = top_left[block]  # the point at its block's top-left pixel, -1 if none
+    joining = top >= 0  # shares that one's result
+    if same is not None:
+        candidates = np.flatnonzero(joining)
+        joining[candidates] = same(candidates, top[candidates])
+    joining[shares] = True
     joins = np.flatnonzero(joining)
     tracing = ~joining  # the others trace for themselves alone
     tracing[shares] = True
     traced = np.flatnonzero(tracing)
-    # a block's top-left pixel traces the lights that any pixel of its block faces (its own
+    # a block's top-left pixel traces the lights that any pixel sharing it faces (its own
     # facing may differ at a crease); the others trace the lights they face
-    blocks = -(-h // step) * blocks_wide
     lights = len(facing)
     # column gathers with np.take and scatters one light's row at a time: numpy's fancy
     # indexing of (L, N) arrays along N loops per element, several times slower
@@ -313,7 +345,7 @@ def _block_blocked(scene, points: np.ndarray, normals: np.ndarray, lighting: Lig
     block_faces = np.zeros((lights, blocks), dtype=bool)
     want = facing.copy()
     for i in range(lights):
-        block_faces[i, block[facing[i]]] = True
+        block_faces[i, join_block[np.take(facing[i], joins)]] = True
         want[i, shares] = block_faces[i, share_block]
     blocked = np.zeros(facing.shape, dtype=bool)
     found = blocked_lights(scene, np.take(points, traced, axis=0), np.take(normals, traced, axis=0), lighting, np.take(want, traced, axis=1))
@@ -346,7 +378,7 @@ def _background_shadows(background: Background, lighting: Lighting, scene: _Obje
     points = np.stack([(cols - intrinsics.cx) * z / intrinsics.fx, (rows - intrinsics.cy) * z / intrinsics.fy, z], axis=1)
     normals = np.take(background.surface_normals().reshape(-1, 3), receive, axis=0).astype(np.float64)
     facing = facing_lights(points, normals, lighting)
-    blocked = _block_blocked(scene.scene, points, normals, lighting, receivers.reshape(h, w), facing, SHADOW_STEP)
+    blocked = _block_blocked(scene.scene, points, normals, lighting, receive, (h, w), facing, SHADOW_STEP)
     shadowed = np.flatnonzero(blocked.any(axis=0))
     if not len(shadowed):
         return none
@@ -405,8 +437,8 @@ def render(
 
     n = h * w
     scene = _ObjectScene(objects)
-    pixels = _object_pixels(objects, intrinsics)
-    centre = scene.trace(pixel_rays(intrinsics), lighting, pixels)
+    pixels = _object_pixels(scene.vertices, intrinsics)
+    centre = scene.trace(pixel_rays(intrinsics), lighting, pixels, (h, w))
     bg_depth = background.depth_m.reshape(-1) if background is not None else np.zeros(n, np.float32)
 
     def in_front(samples: _Samples) -> np.ndarray:
@@ -436,7 +468,7 @@ def render(
         steps = (np.arange(supersample) + 0.5) / supersample - 0.5
         for dy in steps:
             for dx in steps:
-                sub = scene.trace(pixel_rays(intrinsics, (dx, dy)), lighting, pixels)
+                sub = scene.trace(pixel_rays(intrinsics, (dx, dy)), lighting, pixels, (h, w))
                 front = in_front(sub)
                 sample = behind.copy()
                 sample[np.searchsorted(pixels, sub.index[front])] = sub.color[front]

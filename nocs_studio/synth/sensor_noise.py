@@ -41,12 +41,14 @@ def depth_sigma(depth_m: np.ndarray, noise: DepthNoise = DepthNoise()) -> np.nda
 
 def depth_edges(depth_m: np.ndarray, jump_m: float) -> np.ndarray:
     """(H, W) bool pixels on either side of a depth step (or next to missing depth)."""
-    d = np.asarray(depth_m, dtype=np.float64)
+    d = np.asarray(depth_m)
+    if d.dtype != np.float32:
+        d = d.astype(np.float64)
     edges = np.zeros(d.shape, dtype=bool)
     # neighbours along rows, then along columns, as slices (views, not copies)
     for a, b, lo, hi in ((d[:-1], d[1:], edges[:-1], edges[1:]), (d[:, :-1], d[:, 1:], edges[:, :-1], edges[:, 1:])):
         # two missing depths (0, 0) never pass: |a - b| = 0 is not above the threshold
-        step = np.abs(a - b) > np.maximum(jump_m, 0.03 * np.maximum(a, b))
+        step = np.abs(a - b) > np.maximum(d.dtype.type(jump_m), d.dtype.type(0.03) * np.maximum(a, b))
         lo |= step
         hi |= step
     return edges & (d > 0)
@@ -67,16 +69,45 @@ def noisy_depth(
         dropout: optional (H, W) per-pixel chance of losing depth (from the materials).
         noise: the noise model.
     """
-    clean = np.asarray(depth_m, dtype=np.float64)
+    # float32 throughout: its steps (~0.1 um at 1 m) are far finer than the 1 mm result
+    clean = np.asarray(depth_m, dtype=np.float32)
     valid = clean > 0
-    # float32 draws: half the cost, and far finer than the 1 mm the result is rounded to
-    noisy = clean + rng.standard_normal(clean.shape, dtype=np.float32) * depth_sigma(clean, noise)
-    lose = rng.random(clean.shape, dtype=np.float32) < noise.random_dropout
-    lose |= depth_edges(clean, noise.edge_jump_m) & (rng.random(clean.shape, dtype=np.float32) < noise.edge_dropout)
+    noisy = clean + standard_normal(rng, clean.shape) * depth_sigma(clean, noise).astype(np.float32)
+    # random, edge and surface dropout are independent: one draw against the chance of any
+    keep = np.where(depth_edges(clean, noise.edge_jump_m), np.float32(1.0 - noise.edge_dropout), np.float32(1.0))
+    keep *= np.float32(1.0 - noise.random_dropout)
     if dropout is not None:
-        lose |= rng.random(clean.shape, dtype=np.float32) < np.asarray(dropout, dtype=np.float32)
-    noisy = np.round(noisy / noise.quantum_m) * noise.quantum_m
-    return np.where(valid & ~lose & (noisy > 0), noisy, 0.0).astype(np.float32)
+        keep *= np.float32(1.0) - np.asarray(dropout, dtype=np.float32)
+    lose = rng.random(clean.shape, dtype=np.float32) >= keep
+    noisy = np.rint(noisy / np.float32(noise.quantum_m)) * np.float32(noise.quantum_m)
+    return np.where(valid & ~lose & (noisy > 0), noisy, np.float32(0.0))
+
+
+_NORMAL_CODES = 1 << 16
+
+
+def _normal_quantiles() -> np.ndarray:
+    """(65536,) float32: the standard normal's quantiles at the centres of 65536 equal-probability
+    cells, scaled to unit variance (the cells' truncation at 4.3 sigma takes 0.05 % of it)."""
+    from scipy.special import ndtri
+
+    quantiles = ndtri((np.arange(_NORMAL_CODES) + 0.5) / _NORMAL_CODES)
+    return (quantiles / quantiles.std()).astype(np.float32)
+
+
+_NORMAL_QUANTILES = _normal_quantiles()
+
+
+def standard_normal(rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+    """float32 standard normal noise from 16-bit uniform codes through a quantile table.
+
+    65536 equally likely values (steps under 0.004 sigma within 3 sigma, none beyond 4.3
+    sigma), 4x faster than numpy's float32 ziggurat (2.3 vs 9.5 ms for a 640x480 colour
+    image), which was a twentieth of a frame; the noise it drives is rounded to whole
+    millimetres and 8-bit codes.
+    """
+    codes = rng.integers(0, _NORMAL_CODES, size=shape, dtype=np.uint16)
+    return np.take(_NORMAL_QUANTILES, codes)
 
 
 @dataclass(frozen=True)
@@ -104,20 +135,24 @@ def noisy_color(rgb: np.ndarray, rng: np.random.Generator, *, noise: CameraNoise
     """A camera-like copy of an 8-bit image: blur, exposure gain, gamma, then sensor noise."""
     import cv2
 
-    image = np.asarray(rgb, dtype=np.float32) / np.float32(255.0)
     sigma = rng.uniform(*noise.blur_sigma_px)
-    if sigma > 0.3:
+    blurred = sigma > 0.3
+    if blurred:
+        image = np.asarray(rgb, dtype=np.float32) / np.float32(255.0)
         image = cv2.GaussianBlur(image, (0, 0), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_REFLECT)
     gain = rng.uniform(*noise.gain)
     gamma = rng.uniform(*noise.gamma)
     # gain and gamma from a 16-bit table (4x faster than the power per pixel): exact for an
     # unblurred image (its values k / 255 fall on entries k * 257), within 1e-4 after a blur
     curve = (np.clip(np.arange(_CURVE_STEPS + 1) / _CURVE_STEPS * gain, 0.0, 1.0) ** gamma * 255.0).astype(np.float32)
-    np.clip(image, 0.0, 1.0, out=image)  # a table index in range whatever the blur's rounding
-    image *= np.float32(_CURVE_STEPS)
-    image += np.float32(0.5)
-    exposed = curve[image.astype(np.uint16)]
-    grain = rng.standard_normal(exposed.shape, dtype=np.float32)
+    if blurred:
+        np.clip(image, 0.0, 1.0, out=image)  # a table index in range whatever the blur's rounding
+        image *= np.float32(_CURVE_STEPS)
+        image += np.float32(0.5)
+        exposed = np.take(curve, image.astype(np.uint16))
+    else:  # the 8-bit codes' own entries
+        exposed = np.take(curve[:: _CURVE_STEPS // 255], np.asarray(rgb, dtype=np.uint8))
+    grain = standard_normal(rng, exposed.shape)
     grain *= np.float32(rng.uniform(*noise.noise_sigma) * 255.0)
     grain += exposed
     np.rint(grain, out=grain)

@@ -370,11 +370,16 @@ class SequenceSettings:
         return REAL275_INTRINSICS if self.scale == 1.0 else REAL275_INTRINSICS.scaled(self.scale)
 
 
+SEQUENCE_FORMAT_VERSION = 2
+"""Bumped whenever the same seed and settings give other sequences (2: the renderer's and the
+sensor noise's format-4 changes, ``generate.FORMAT_VERSION``)."""
+
+
 def _settings_record(seed: int, settings: SequenceSettings) -> dict:
     k = settings.intrinsics
     return {
         "format": "nocs-studio sequence",
-        "version": 1,
+        "version": SEQUENCE_FORMAT_VERSION,
         "shape_stream": SHAPE_STREAM,
         "seed": int(seed),
         "frames": settings.frames,
