@@ -118,24 +118,29 @@ def test_same_seed_same_bytes_and_shards_do_not_collide(generated, tmp_path):
     assert _digests(tmp_path / "shards") == _digests(tmp_path / "single")
 
 
-def test_forked_workers_give_the_same_bytes(generated, tmp_path):
-    """A fresh process (open3d not loaded) forks its workers; they write what one process writes."""
+def test_forked_workers_get_their_threads_and_give_the_same_bytes(generated, tmp_path):
+    """A fresh process (no OpenCV, open3d or torch loaded) forks its workers: each gets its share
+    of the threads (BLAS included, loaded by the parent) and they write what one process writes."""
     import subprocess
     import sys
 
     script = (
-        "import sys; from nocs_studio.synth.generate import generate_dataset, worker_start_method; "
+        "import sys; from nocs_studio.synth.generate import generate_dataset, run_jobs, worker_start_method, worker_threads; "
+        "from tests.test_synth_generate import _thread_share; "
+        "import numpy; "  # its BLAS, loaded for every core
         "print(worker_start_method()); "
+        "print(run_jobs(_thread_share, [(worker_threads(2),)] * 2, workers=2, bar=type('Bar', (), {'update': lambda self, n: None})())); "
         f"generate_dataset(sys.argv[1], workers=2, **{ARGS!r})"
     )
-    done = subprocess.run([sys.executable, "-c", script, str(tmp_path / "forked")], capture_output=True, text=True, timeout=300)
+    done = subprocess.run([sys.executable, "-c", script, str(tmp_path / "forked")], capture_output=True, text=True,
+                          timeout=300, cwd=Path(__file__).resolve().parents[1])
     assert done.returncode == 0, done.stderr
-    assert done.stdout.split() == ["fork"]
+    assert done.stdout.splitlines() == ["fork", "(2, 0)"]
     assert _digests(tmp_path / "forked") == _digests(generated)
 
 
-def test_a_process_that_loaded_open3d_spawns_its_workers():
-    import open3d  # noqa: F401  (its thread pools would not survive a fork)
+def test_a_process_that_loaded_opencv_spawns_its_workers():
+    import cv2  # noqa: F401  (a fork after one of its parallel calls hangs)
 
     from nocs_studio.synth.generate import worker_start_method
 
@@ -274,14 +279,11 @@ def _thread_share(expected: int) -> tuple[int, int]:
     return int(ok), int(not ok)
 
 
-@pytest.mark.parametrize("start", ["spawn", "fork"])
-def test_each_worker_gets_its_share_of_the_threads(monkeypatch, start):
+def test_each_worker_gets_its_share_of_the_threads(monkeypatch):
     import os
 
-    from nocs_studio.synth import generate
     from nocs_studio.synth.generate import run_jobs, worker_threads
 
-    monkeypatch.setattr(generate, "worker_start_method", lambda: start)  # the job uses no open3d pool
     class Bar:
         def update(self, n):
             pass

@@ -19,7 +19,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from ..errors import DataError
@@ -57,6 +56,8 @@ _MAX_DEPTH_MM = np.iinfo(np.uint16).max
 def _read_image(path: str | os.PathLike) -> tuple[Path, np.ndarray]:
     """Decode an image file unchanged (bit depth and channels kept); DataError if unusable."""
     path = Path(path)
+    import cv2  # on first use: see ``synth.generate.worker_start_method``
+
     data = read_bytes(path, kind="an image file")
     image = None
     if data:
@@ -80,6 +81,8 @@ def _describe(image: np.ndarray) -> str:
 
 
 def _encode_png(image: np.ndarray) -> bytes:
+    import cv2
+
     ok, buffer = cv2.imencode(".png", image)
     if not ok:
         raise ValueError(f"OpenCV could not encode a {image.dtype} image of shape {image.shape} as PNG")
@@ -214,6 +217,10 @@ def read_coord(path: str | os.PathLike) -> np.ndarray:
     return nocs
 
 
+_BGR = np.dtype((np.void, 3))
+"""A pixel's three bytes as one item."""
+
+
 def write_coord(path: str | os.PathLike, nocs: np.ndarray, mask: np.ndarray) -> None:
     """Write a NOCS map as an 8-bit coord PNG; pixels outside ``mask`` are stored as 0.
 
@@ -222,15 +229,19 @@ def write_coord(path: str | os.PathLike, nocs: np.ndarray, mask: np.ndarray) -> 
         nocs: (H, W, 3) NOCS coordinates in [0, 1] (clipped), finite inside ``mask``.
         mask: (H, W) bool, the pixels of any object.
     """
-    nocs = np.asarray(nocs, dtype=np.float64)
+    nocs = np.asarray(nocs)
     mask = np.asarray(mask, dtype=bool)
     if nocs.ndim != 3 or nocs.shape[2] != 3 or nocs.shape[:2] != mask.shape or nocs.size == 0:
         raise ValueError(f"nocs must be (H, W, 3) with mask (H, W), got {nocs.shape} and {mask.shape}")
-    inside = nocs[mask]
+    # only the object pixels, as flat rows gathered with np.take and scattered as 3-byte
+    # items: ~3x faster than boolean-mask rows (numpy loops per element of a row)
+    pixels = np.flatnonzero(mask)
+    inside = np.take(nocs.reshape(-1, 3), pixels, axis=0).astype(np.float64)
     if not np.all(np.isfinite(inside)):
         raise ValueError("nocs has non-finite values inside the mask")
-    rgb = np.clip(inside, 0.0, 1.0)
-    rgb[:, 2] = 1.0 - rgb[:, 2]
+    bgr = np.clip(inside[:, ::-1], 0.0, 1.0)
+    bgr[:, 0] = 1.0 - bgr[:, 0]
+    codes = np.ascontiguousarray(np.floor(bgr * 255.0 + 0.5).astype(np.uint8))
     image = np.zeros(nocs.shape, dtype=np.uint8)
-    image[mask] = np.floor(rgb * 255.0 + 0.5).astype(np.uint8)
-    atomic_write_bytes(path, _encode_png(np.ascontiguousarray(image[:, :, ::-1])))
+    image.reshape(-1).view(_BGR)[pixels] = codes.reshape(-1).view(_BGR)
+    atomic_write_bytes(path, _encode_png(image))

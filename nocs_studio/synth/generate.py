@@ -108,18 +108,25 @@ def _start_worker(threads: int) -> None:
     threadpool_limits(limits=threads, user_api="blas")
 
 
+_FORK_UNSAFE = ("cv2", "open3d", "torch")
+"""Libraries with thread pools of their own that a forked worker may inherit in a state it
+cannot use: a child forked after OpenCV ran a parallel blur hangs in its next OpenCV call."""
+
+
 def worker_start_method() -> str:
-    """How ``run_jobs`` starts its workers: ``fork`` while this process has not loaded open3d, else ``spawn``.
+    """How ``run_jobs`` starts its workers: ``fork`` while this process has not loaded OpenCV,
+    open3d or torch (``_FORK_UNSAFE``), else ``spawn``.
 
     A forked worker starts with its parent's imports (numpy, scipy, trimesh, the engine: about
     1.2 s of each worker's start-up, a tenth of a 100-frame run on 2 workers) instead of
-    importing them again. open3d is the exception: its raycasting thread pools do not survive
-    a fork, so a parent that has loaded it (a test session, a notebook that rendered) spawns
-    fresh workers, and a forked worker loads open3d itself.
+    importing them again, and loads the libraries above itself. A process that has loaded one
+    of those (a test session, a notebook that rendered) spawns fresh workers instead.
     """
     from multiprocessing import get_all_start_methods
 
-    return "fork" if "open3d" not in sys.modules and "fork" in get_all_start_methods() else "spawn"
+    if any(name in sys.modules for name in _FORK_UNSAFE) or "fork" not in get_all_start_methods():
+        return "spawn"
+    return "fork"
 
 
 def run_jobs(job, tasks: list[tuple], *, workers: int, bar) -> tuple[int, int]:

@@ -206,6 +206,17 @@ class _ObjectScene:
         return _Samples(index, depth, obj_index, nocs, normals, color, dropout, handle)
 
 
+def put_rows(out: np.ndarray, index: np.ndarray, rows: np.ndarray) -> None:
+    """``out[index] = rows`` along the first axis of a C-contiguous ``out``, each row moved as one
+    item: numpy's fancy assignment of (N, 3) rows loops per element, ~2x slower."""
+    if out.ndim == 1 or not len(index):
+        out[index] = rows
+        return
+    item = np.dtype((np.void, out.itemsize * (out.size // len(out))))
+    rows = np.ascontiguousarray(rows, dtype=out.dtype).reshape(len(index), -1)
+    out.reshape(len(out), -1).view(item)[index, 0] = rows.view(item)[:, 0]
+
+
 def _object_pixels(vertex_sets: list[np.ndarray], intrinsics: Intrinsics) -> np.ndarray:
     """Ascending flat indices of the pixels that may see an object (all if one is behind the camera).
 
@@ -311,50 +322,32 @@ def _block_blocked(
     """``blocked_lights`` of ``points`` at the pixels ``flat`` (ascending flat indices in an image of
     ``size``), traced on one pixel per ``step`` block (see ``block_visibility``).
 
-    A point shares the result of its block's top-left pixel when that one is among the points
-    and ``same(points, top_left_points)`` (index arrays into ``points``) holds for the pair
-    (default: always); otherwise it traces for itself.
+    A point takes the result of its block's top-left pixel for the lights both face when that
+    pixel is among the points and ``same(points, top_left_points)`` (index arrays into
+    ``points``) holds for the pair (default: always); it traces the other lights it faces (at a
+    crease, a terminator) and, without such a top-left pixel, all of them itself.
     """
     h, w = size
     if step == 1 or len(flat) == 0:
         return blocked_lights(scene, points, normals, lighting, facing)
     rows, cols = np.divmod(flat, w)
+    block_row, block_col = rows // step, cols // step
     blocks_wide = -(-w // step)
-    blocks = -(-h // step) * blocks_wide
-    block = (rows // step) * blocks_wide + cols // step  # per point
-    # index arrays, not masks: each is used on every light's row
-    shares = np.flatnonzero((rows % step == 0) & (cols % step == 0))  # a block's top-left: traces for its block
-    top_left = np.full(blocks, -1, dtype=np.int64)
-    top_left[block[shares]] = shares
-    top = top_left[block]  # the point at its block's top-left pixel, -1 if none
-    joining = top >= 0  # shares that one's result
+    block = block_row * blocks_wide + block_col  # per point
+    is_top_left = (rows == block_row * step) & (cols == block_col * step)
+    top_left = np.full(-(-h // step) * blocks_wide, -1, dtype=np.int64)
+    top_left[block[is_top_left]] = np.flatnonzero(is_top_left)
+    source = np.take(top_left, block)  # the point whose rays this one shares, -1: none
+    alone = source < 0
     if same is not None:
-        candidates = np.flatnonzero(joining)
-        joining[candidates] = same(candidates, top[candidates])
-    joining[shares] = True
-    joins = np.flatnonzero(joining)
-    tracing = ~joining  # the others trace for themselves alone
-    tracing[shares] = True
-    traced = np.flatnonzero(tracing)
-    # a block's top-left pixel traces the lights that any pixel sharing it faces (its own
-    # facing may differ at a crease); the others trace the lights they face
-    lights = len(facing)
-    # column gathers with np.take and scatters one light's row at a time: numpy's fancy
-    # indexing of (L, N) arrays along N loops per element, several times slower
-    share_block, join_block = block[shares], block[joins]
-    block_faces = np.zeros((lights, blocks), dtype=bool)
-    want = facing.copy()
-    for i in range(lights):
-        block_faces[i, join_block[np.take(facing[i], joins)]] = True
-        want[i, shares] = block_faces[i, share_block]
-    blocked = np.zeros(facing.shape, dtype=bool)
-    found = blocked_lights(scene, np.take(points, traced, axis=0), np.take(normals, traced, axis=0), lighting, np.take(want, traced, axis=1))
-    of_block = np.zeros((lights, blocks), dtype=bool)
-    for i in range(lights):
-        blocked[i, traced] = found[i]
-        of_block[i, share_block] = blocked[i, shares]
-        blocked[i, joins] = of_block[i, join_block]
-    return blocked & facing
+        joins = np.flatnonzero(~alone)
+        alone[joins] = ~same(joins, source[joins])
+    source[alone] = np.flatnonzero(alone)  # traces for itself
+    own = source == np.arange(len(source))  # top-left pixels and the points alone
+    # (L, N) gathers along N with np.take: fancy indexing loops per element, ~5x slower
+    trace = facing & (own[None, :] | ~np.take(facing, source, axis=1))
+    found = blocked_lights(scene, points, normals, lighting, trace)  # False where not traced
+    return facing & (found | np.take(found, source, axis=1))
 
 
 def _background_shadows(background: Background, lighting: Lighting, scene: _ObjectScene, covered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -459,9 +452,9 @@ def render(
     # rest is the background's colour as it is: sRGB -> linear -> sRGB returns every 8-bit code)
     rgb = background.rgb.reshape(-1, 3).copy() if background is not None else np.zeros((n, 3), dtype=np.uint8)
     if len(shadows[0]):
-        rgb[shadows[0]] = srgb_from_linear(_background_linear_at(background, shadows[0], shadows))
+        put_rows(rgb, shadows[0], srgb_from_linear(_background_linear_at(background, shadows[0], shadows)))
     if supersample == 1:
-        rgb[shown] = srgb_from_linear(np.compress(visible, centre.color, axis=0))
+        put_rows(rgb, shown, srgb_from_linear(np.compress(visible, centre.color, axis=0)))
     else:
         behind = _background_linear_at(background, pixels, shadows)
         linear = np.zeros((len(pixels), 3))
@@ -473,11 +466,11 @@ def render(
                 sample = behind.copy()
                 sample[np.searchsorted(pixels, sub.index[front])] = sub.color[front]
                 linear += sample
-        rgb[pixels] = srgb_from_linear(linear / supersample**2)
+        put_rows(rgb, pixels, srgb_from_linear(linear / supersample**2))
 
     def labels(values: np.ndarray, dtype) -> np.ndarray:
         out = np.zeros((n,) + values.shape[1:], dtype=dtype)
-        out[shown] = np.compress(visible, values, axis=0)  # ~5x faster than a mask index on rows
+        put_rows(out, shown, np.compress(visible, values, axis=0))  # ~5x faster than a mask index on rows
         return out
 
     id_table = np.array([obj.instance_id for obj in objects], dtype=np.int32)

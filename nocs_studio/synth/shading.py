@@ -114,27 +114,10 @@ def linear_from_srgb(srgb: np.ndarray) -> np.ndarray:
     return _linear_from_srgb_formula(srgb)
 
 
-def ambient_term(normals: np.ndarray, lighting: Lighting) -> np.ndarray:
-    """(N, 3) ambient irradiance: full from the up direction, half for surfaces facing down."""
-    facing_up = normals @ lighting.up
-    return (0.75 + 0.25 * facing_up)[:, None] * lighting.ambient[None, :]
-
-
-def _unit_rows(vectors: np.ndarray) -> np.ndarray:
-    """Rows scaled to unit length (zero rows stay zero); einsum-based, ~3x faster than ``np.linalg.norm``."""
-    length = np.sqrt(np.einsum("ij,ij->i", vectors, vectors))
-    return vectors / np.maximum(length, vectors.dtype.type(1e-12))[:, None]
-
-
 def _unit_columns(vectors: np.ndarray) -> np.ndarray:
-    """``_unit_rows`` of (3, N) column vectors: the same values, computed along N."""
+    """(3, N) column vectors scaled to unit length (zero columns stay zero)."""
     length = np.sqrt(vectors[0] * vectors[0] + vectors[1] * vectors[1] + vectors[2] * vectors[2])
     return vectors / np.maximum(length, vectors.dtype.type(1e-12))
-
-
-def light_directions(points: np.ndarray, lighting: Lighting) -> np.ndarray:
-    """(L, N, 3) unit vectors from each point towards each light."""
-    return np.stack([_unit_rows(light.position[None, :] - points) for light in lighting.lights])
 
 
 def facing_lights(points: np.ndarray, normals: np.ndarray, lighting: Lighting) -> np.ndarray:
@@ -231,7 +214,9 @@ def shade(
     # operation as on rows (the dot products add x, y and z in that order, as einsum does)
     p, n = np.ascontiguousarray(points.T), np.ascontiguousarray(normals.T)
     view = _unit_columns(-p)
-    diffuse = np.ascontiguousarray(ambient_term(normals, lighting).T, dtype=f32)
+    up = lighting.up.astype(f32)
+    facing_up = n[0] * up[0] + n[1] * up[1] + n[2] * up[2]
+    diffuse = (f32(0.75) + f32(0.25) * facing_up)[None, :] * lighting.ambient.astype(f32)[:, None]  # full from above, half facing down
     highlight = np.zeros_like(p)
     # normalised Blinn-Phong: a sharper highlight is brighter, its energy stays similar
     gain = (specular * (shininess + 8.0) / (8.0 * np.pi)).astype(f32)
@@ -263,11 +248,16 @@ def shadow_ratio(
     Used to darken a background image (whose own lighting is unknown but assumed to be
     ``lighting``) where inserted objects block its lights.
     """
-    full = ambient_term(normals, lighting)
+    # on (3, N) columns, like ``shade``
+    p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)
+    n = np.ascontiguousarray(np.asarray(normals, dtype=np.float64).T)
+    up = lighting.up
+    full = (0.75 + 0.25 * (n[0] * up[0] + n[1] * up[1] + n[2] * up[2]))[None, :] * lighting.ambient[:, None]
     shadowed = full.copy()
-    for light, to_light, reaches in zip(lighting.lights, light_directions(points, lighting), lit):
-        cos_in = np.clip(np.einsum("ij,ij->i", normals, to_light), 0.0, None)
-        contribution = cos_in[:, None] * light.color[None, :]
-        full += contribution
-        shadowed += np.where(reaches[:, None], contribution, 0.0)
-    return shadowed / np.maximum(full, 1e-9)
+    for light, reaches in zip(lighting.lights, lit):
+        to_light = _unit_columns(light.position[:, None] - p)
+        cos_in = np.maximum(n[0] * to_light[0] + n[1] * to_light[1] + n[2] * to_light[2], 0.0)
+        color = light.color[:, None]
+        full += color * cos_in[None, :]
+        shadowed += color * np.where(reaches, cos_in, 0.0)[None, :]
+    return (shadowed / np.maximum(full, 1e-9)).T
