@@ -224,9 +224,9 @@ def test_fitter_recovers_the_rendered_pose_from_quantised_labels(class_id):
 
 
 def test_shadow_receivers_hold_every_shadowed_pixel():
-    """The culling mask must contain every background pixel that full shadow rays find shadowed."""
+    """The culling masks must contain every background pixel that full shadow rays find shadowed from their light."""
     from nocs_studio.synth.render import _ObjectScene, shadow_receivers
-    from nocs_studio.synth.shading import visibility
+    from nocs_studio.synth.shading import blocked_lights
 
     lighting = Lighting(
         (Light(np.array([-0.8, -0.5, 0.9]), np.full(3, 0.5)), Light(np.array([0.6, -1.2, 1.6]), np.full(3, 0.4)), Light(np.array([0.0, -0.8, 2.4]), np.full(3, 0.3))),
@@ -240,12 +240,12 @@ def test_shadow_receivers_hold_every_shadowed_pixel():
         centre = np.array([x, 0.3 - shape.scale_m * shape.extents[1] / 2, z])
         objects.append(_place(shape, rotation, centre, instance_id=k + 1))
     candidates = shadow_receivers(objects, lighting, table)
-    assert candidates.mean() < 0.6  # it does cull
+    assert candidates.shape == (3, K.height, K.width)
+    assert candidates.any(axis=0).mean() < 0.6 and candidates.mean() < 0.4  # it does cull, tighter per light
     points = pixel_rays(K) * table.depth_m.reshape(-1, 1)
     normals = table.normals.reshape(-1, 3).astype(float)
-    lit = visibility(_ObjectScene(objects).scene, points, normals, lighting)
-    shadowed = (~lit.all(axis=0)).reshape(K.height, K.width)
-    assert shadowed.sum() > 100
+    shadowed = blocked_lights(_ObjectScene(objects).scene, points, normals, lighting).reshape(3, K.height, K.width)
+    assert (shadowed.sum(axis=(1, 2)) > 30).all()
     assert not (shadowed & ~candidates).any()
 
 

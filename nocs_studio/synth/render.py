@@ -248,14 +248,15 @@ def _object_pixels(vertex_sets: list[np.ndarray], intrinsics: Intrinsics) -> np.
 
 
 def shadow_receivers(objects: list[SceneObject], lighting: Lighting, background: Background, *, step: int = 4, margin: float = 1.15) -> np.ndarray:
-    """(H, W) bool: a conservative superset of the background pixels the objects can shadow.
+    """(L, H, W) bool: per light, a conservative superset of the background pixels the objects can
+    shadow from it.
 
     Testing shadow rays from every background pixel costs more than the rest of a frame, while
-    shadows cover a few percent of it. A point can only be shadowed if it lies in the cone
-    behind an object's bounding sphere seen from a light. That test runs on every ``step``-th
-    pixel with the sphere grown by ``margin``; the coarse mask is dilated by two cells, so the
-    pixels between the samples are covered too (a miss needs a shadow edge that cuts a depth
-    discontinuity within ``2 * step`` pixels of the sampled one).
+    shadows cover a few percent of it. A point can only be shadowed from a light if it lies in
+    the cone behind an object's bounding sphere seen from that light. That test runs on every
+    ``step``-th pixel with the sphere grown by ``margin``; the coarse mask is dilated by two
+    cells, so the pixels between the samples are covered too (a miss needs a shadow edge that
+    cuts a depth discontinuity within ``2 * step`` pixels of the sampled one).
     """
     import cv2
 
@@ -264,25 +265,28 @@ def shadow_receivers(objects: list[SceneObject], lighting: Lighting, background:
     depth = background.depth_m[::step, ::step].astype(np.float64)
     v, u = np.mgrid[0:h:step, 0:w:step]
     samples = np.stack([(u - k.cx) * depth / k.fx, (v - k.cy) * depth / k.fy, depth], axis=-1).reshape(-1, 3)
-    coarse = np.zeros(depth.shape, dtype=bool)
     has_depth = depth.reshape(-1) > 0
-    flat = coarse.reshape(-1)
-    for light in lighting.lights:
+    cones = np.zeros((len(lighting.lights), h, w), dtype=bool)
+    for cone, light in zip(cones, lighting.lights):
         to_sample = samples - light.position
         length2 = np.einsum("ij,ij->i", to_sample, to_sample)
+        coarse = np.zeros(depth.shape, dtype=bool)
+        flat = coarse.reshape(-1)
         for obj in objects:
             radius = margin * obj.pose.scale / 2.0
             offset = obj.pose.translation - light.position
             distance = float(np.linalg.norm(offset))
-            if distance <= radius:
-                return np.ones((h, w), dtype=bool)  # a light inside the object: anything goes
+            if distance <= radius:  # a light inside the object: anything goes
+                flat[:] = True
+                break
             axis = offset / distance
             along = to_sample @ axis
             tan2 = radius**2 / (distance**2 - radius**2)
             inside = (along > distance - radius) & (length2 - along**2 <= along**2 * tan2)
             flat |= inside & has_depth
-    dilated = cv2.dilate(coarse.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-    return np.repeat(np.repeat(dilated, step, axis=0), step, axis=1)[:h, :w]
+        dilated = cv2.dilate(coarse.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        cone[:] = np.repeat(np.repeat(dilated, step, axis=0), step, axis=1)[:h, :w]
+    return cones
 
 
 SHADOW_STEP = 2
@@ -362,7 +366,8 @@ def _background_shadows(background: Background, lighting: Lighting, scene: _Obje
     if not scene.objects:
         return none
     depth = background.depth_m.reshape(-1)
-    receivers = (depth > 0) & ~covered & shadow_receivers(scene.objects, lighting, background).reshape(-1)
+    cones = shadow_receivers(scene.objects, lighting, background).reshape(len(lighting.lights), -1)
+    receivers = (depth > 0) & ~covered & cones.any(axis=0)
     receive = np.flatnonzero(receivers)
     if not len(receive):
         return none
@@ -371,7 +376,8 @@ def _background_shadows(background: Background, lighting: Lighting, scene: _Obje
     points = np.stack([(cols - intrinsics.cx) * z / intrinsics.fx, (rows - intrinsics.cy) * z / intrinsics.fy, z], axis=1)
     normals = np.take(background.surface_normals().reshape(-1, 3), receive, axis=0).astype(np.float64)
     facing = facing_lights(points, normals, lighting)
-    blocked = _block_blocked(scene.scene, points, normals, lighting, receive, (h, w), facing, SHADOW_STEP)
+    # rays only for the lights whose cones hold the pixel
+    blocked = _block_blocked(scene.scene, points, normals, lighting, receive, (h, w), facing & np.take(cones, receive, axis=1), SHADOW_STEP)
     shadowed = np.flatnonzero(blocked.any(axis=0))
     if not len(shadowed):
         return none
