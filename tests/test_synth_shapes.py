@@ -204,3 +204,25 @@ def test_lathe_names_each_profile_segments_band_of_faces():
         faces = part.face_names == name
         assert faces.sum() == (12 if name in ("bottom", "top") else 24)
         assert np.allclose(heights[faces].min(), y0) and np.allclose(heights[faces].max(), y1)
+
+
+def test_crease_normals_smooth_a_cylinder_and_keep_its_rims_and_a_box_sharp():
+    import trimesh
+
+    from nocs_studio.synth.shapes.normals import crease_normals
+
+    box = trimesh.creation.box(extents=[1.0, 2.0, 3.0])
+    np.testing.assert_allclose(crease_normals(box.vertices, box.faces), np.repeat(box.face_normals[:, None, :], 3, axis=1), atol=1e-12)
+
+    cylinder = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=32)
+    normals = crease_normals(cylinder.vertices, cylinder.faces)
+    corners = cylinder.vertices[cylinder.faces]  # (F, 3, 3)
+    cap = np.abs(cylinder.face_normals[:, 2]) > 0.99
+    np.testing.assert_allclose(normals[cap], np.repeat(cylinder.face_normals[cap][:, None, :], 3, axis=1), atol=1e-12)  # a 90 deg rim stays sharp
+    radial = corners[~cap].copy()
+    radial[..., 2] = 0.0
+    radial /= np.linalg.norm(radial, axis=-1, keepdims=True)
+    # the side is smooth: each corner's normal is (nearly) the radial direction at its vertex,
+    # not the flat face's (11.25 deg off at a face's edge for 32 sections)
+    assert (np.einsum("fkc,fkc->fk", normals[~cap], radial) > np.cos(np.radians(3.0))).all()
+    assert (np.einsum("fc,fkc->fk", cylinder.face_normals[~cap], radial) < np.cos(np.radians(5.0))).all()
