@@ -3,11 +3,12 @@
 Work: ``generate_dataset`` of ``frames`` frames (train split, seed 0, default recipe: >= 5 visible
 objects per frame, 640x480, shading with shadows, sensor noise) into a fresh temporary folder:
 background rooms, plane detection, placement, raycasting, compositing, PNG/pickle/OBJ writing,
-and, with several workers, their process start-up (each imports open3d and builds its shapes).
+and, with several workers, their process start-up (each loads open3d and builds its shapes).
 
-Figure: images per second with 2 workers. Baseline: the same frames with 1 worker, measured in
-the same run (the ratio is the speed-up from the second core), after the 2-worker run: that one
-starts its workers as a fresh ``nocs-studio generate`` does (``worker_start_method``). Both datasets must be
+Figure: images per second with 2 workers, the median of ``REPEATS`` runs (each run's figure is
+listed too). Baseline: the same frames with 1 worker, measured in the same process (the ratio is
+the speed-up from the second core), after the 2-worker runs: those start their workers as a
+fresh ``nocs-studio generate`` does (``worker_start_method``). The datasets of both must be
 byte-identical (the worker count must not change the data); the JSON says whether they are.
 On a shared machine the wall-clock figures follow the load (reported); the CPU seconds per
 image (this process, its threads and its worker processes) do not.
@@ -53,25 +54,40 @@ def _timed_run(root: Path, *, frames: int, workers: int) -> tuple[float, float, 
     return frames / summary.seconds, cpu / frames, fewest
 
 
+REPEATS = 3
+"""Runs of each kind: on a shared machine one run's figure moves by +-5 %; the median of three less."""
+
+
+def _median_run(runs: list[tuple[float, float, int]]) -> tuple[float, float, int]:
+    """The run with the median images per second (its CPU seconds per image), and the fewest objects of all."""
+    middle = sorted(runs)[len(runs) // 2]
+    return middle[0], middle[1], min(r[2] for r in runs)
+
+
 def run(*, quick: bool) -> dict:
     """Time generation with 1 and 2 workers; see the module docstring."""
     # whole folders of 10, an even count of them so that 2 workers get the same work; 100 frames
     # amortise what a long run pays once per worker (imports, building its first shapes)
     frames = 20 if quick else 100
+    repeats = 1 if quick else REPEATS
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="nocs-bench-generate-") as tmp:
-        # 2 workers first: like a `nocs-studio generate` process, this one has not loaded open3d
-        # yet, so its workers fork (start with its imports) instead of spawning
+        # 2 workers first: like a `nocs-studio generate` process, this one has not loaded OpenCV
+        # or open3d yet (a 2-worker run does not load them here), so its workers fork (start
+        # with its imports) instead of spawning
         start_method = worker_start_method()
-        two, cpu_two, fewest_two = _timed_run(Path(tmp) / "two", frames=frames, workers=2)
-        one, cpu_one, fewest_one = _timed_run(Path(tmp) / "one", frames=frames, workers=1)
-        identical = _digest(Path(tmp) / "one") == _digest(Path(tmp) / "two")
+        twos = [_timed_run(Path(tmp) / f"two{i}", frames=frames, workers=2) for i in range(repeats)]
+        ones = [_timed_run(Path(tmp) / f"one{i}", frames=frames, workers=1) for i in range(repeats)]
+        identical = _digest(Path(tmp) / "one0") == _digest(Path(tmp) / "two0")
+    two, cpu_two, fewest_two = _median_run(twos)
+    one, cpu_one, fewest_one = _median_run(ones)
     return {
-        "figure": {"images_per_second": round(two, 3), "what": f"generate {frames} frames 640x480, 2 workers"},
-        "baseline": {"images_per_second": round(one, 3), "what": f"the same {frames} frames, 1 worker"},
+        "figure": {"images_per_second": round(two, 3), "what": f"generate {frames} frames 640x480, 2 workers (median of {repeats} runs)"},
+        "baseline": {"images_per_second": round(one, 3), "what": f"the same {frames} frames, 1 worker (median of {repeats} runs)"},
         "ratio": round(two / one, 3),
         "goal": GOAL,
         "meets_goal": bool(two >= GOAL["images_per_second_2_workers"]),
+        "runs_images_per_second": {"2_workers": [round(r[0], 3) for r in twos], "1_worker": [round(r[0], 3) for r in ones]},
         "frames": frames,
         "image_size": [640, 480],
         "fewest_objects_in_a_frame": min(fewest_one, fewest_two),
