@@ -6,9 +6,9 @@ background rooms, plane detection, placement, raycasting, compositing, PNG/pickl
 and, with several workers, their process start-up (each loads open3d and builds its shapes).
 
 Figure: images per second with 2 workers, the median of ``REPEATS`` runs (each run's figure is
-listed too). Baseline: the same frames with 1 worker, measured in the same process (the ratio is
-the speed-up from the second core), after the 2-worker runs: those start their workers as a
-fresh ``nocs-studio generate`` does (``worker_start_method``). The datasets of both must be
+listed too). Baseline: the same frames with 1 worker, once, in the same process (the ratio is the
+speed-up from the second core), after the 2-worker runs: those start their workers as a fresh
+``nocs-studio generate`` does (``worker_start_method``). The datasets of both must be
 byte-identical (the worker count must not change the data); the JSON says whether they are.
 On a shared machine the wall-clock figures follow the load (reported); the CPU seconds per
 image (this process, its threads and its worker processes) do not.
@@ -55,7 +55,7 @@ def _timed_run(root: Path, *, frames: int, workers: int) -> tuple[float, float, 
 
 
 REPEATS = 3
-"""Runs of each kind: on a shared machine one run's figure moves by +-5 %; the median of three less."""
+"""2-worker runs: on a shared machine one run's figure moves by +-5 %; the median of three less."""
 
 
 def _median_run(runs: list[tuple[float, float, int]]) -> tuple[float, float, int]:
@@ -77,17 +77,17 @@ def run(*, quick: bool) -> dict:
         # with its imports) instead of spawning
         start_method = worker_start_method()
         twos = [_timed_run(Path(tmp) / f"two{i}", frames=frames, workers=2) for i in range(repeats)]
-        ones = [_timed_run(Path(tmp) / f"one{i}", frames=frames, workers=1) for i in range(repeats)]
-        identical = _digest(Path(tmp) / "one0") == _digest(Path(tmp) / "two0")
+        # once: a second run in this process would find its rooms and shapes already built
+        one, cpu_one, fewest_one = _timed_run(Path(tmp) / "one", frames=frames, workers=1)
+        identical = _digest(Path(tmp) / "one") == _digest(Path(tmp) / "two0")
     two, cpu_two, fewest_two = _median_run(twos)
-    one, cpu_one, fewest_one = _median_run(ones)
     return {
         "figure": {"images_per_second": round(two, 3), "what": f"generate {frames} frames 640x480, 2 workers (median of {repeats} runs)"},
-        "baseline": {"images_per_second": round(one, 3), "what": f"the same {frames} frames, 1 worker (median of {repeats} runs)"},
+        "baseline": {"images_per_second": round(one, 3), "what": f"the same {frames} frames, 1 worker"},
         "ratio": round(two / one, 3),
         "goal": GOAL,
         "meets_goal": bool(two >= GOAL["images_per_second_2_workers"]),
-        "runs_images_per_second": {"2_workers": [round(r[0], 3) for r in twos], "1_worker": [round(r[0], 3) for r in ones]},
+        "runs_images_per_second_2_workers": [round(r[0], 3) for r in twos],
         "frames": frames,
         "image_size": [640, 480],
         "fewest_objects_in_a_frame": min(fewest_one, fewest_two),
