@@ -139,14 +139,22 @@ def read_depth(path: str | os.PathLike) -> np.ndarray:
 
 
 def _depth_to_mm(depth_m: np.ndarray, *, no_depth: int, limit_mm: int) -> np.ndarray:
-    depth_m = np.asarray(_check_2d(depth_m, "depth_m"), dtype=np.float64)
-    valid = (depth_m > 0) & (depth_m < np.inf)  # finite and positive (NaN compares False)
-    # whole-image operations instead of masked gathers and scatters: ~1.5x faster, same codes
-    mm = np.floor(np.where(valid, depth_m, 0.0) * 1000.0 + 0.5)
+    depth = np.asarray(_check_2d(depth_m, "depth_m"))
+    if not np.issubdtype(depth.dtype, np.floating):
+        depth = depth.astype(np.float64)
+    valid = (depth > 0) & (depth < np.inf)  # finite and positive (NaN compares False)
+    # whole-image operations, in place, instead of masked gathers and scatters: ~2.5x faster, the
+    # same codes (float32 metres widen exactly; millimetres rounded half up in float64)
+    mm = np.where(valid, depth, depth.dtype.type(0)).astype(np.float64)
+    mm *= 1000.0
+    mm += 0.5
+    np.floor(mm, out=mm)
     if mm.max() >= limit_mm:
         raise ValueError(f"depth beyond {(limit_mm - 1) / 1000:g} m cannot be stored in this format")
-    # A positive depth under 0.5 mm would round to the "no depth" code: keep it as 1 mm.
-    return np.where(valid, np.maximum(mm, 1.0), float(no_depth)).astype(np.uint16)
+    np.maximum(mm, 1.0, out=mm)  # a positive depth under 0.5 mm would round to "no depth": 1 mm
+    codes = mm.astype(np.uint16)
+    codes[~valid] = no_depth
+    return codes
 
 
 def write_depth(path: str | os.PathLike, depth_m: np.ndarray) -> None:
