@@ -47,7 +47,8 @@ CONFIG_NAME = "generate.json"
 FORMAT_VERSION = 4
 """Bumped whenever the same seed and settings give other frames (2: tiled room meshes move
 placements; 3: a procedural room serves ``folders_per_room`` folders; 4: objects' shadow rays
-on 2x2 blocks, sensor noise from a normal quantile table)."""
+on 2x2 blocks, the background's per light, sensor noise from a normal quantile table; the
+labels stay those of format 3)."""
 _BACKGROUND, _FRAME, _FALLBACK = 0, 1, 2  # random stream tags
 
 
@@ -131,7 +132,7 @@ def worker_start_method() -> str:
 
 def run_jobs(job, tasks: list[tuple], *, workers: int, bar) -> tuple[int, int]:
     """Run ``job(*task)`` -> (written, skipped) for every task, in this process or in ``workers``
-    spawned processes, advancing the progress ``bar``; returns the totals.
+    worker processes, advancing the progress ``bar``; returns the totals.
 
     Each worker gets its share of the cores (``worker_threads``) for open3d raycasts, OpenCV,
     OpenMP and BLAS, whose thread pools otherwise each take every core: two workers on two
