@@ -83,6 +83,8 @@ def test_missing_depth_pngs_skip_those_frames_and_the_rest_still_works(tmp_path,
             assert not frame.depth_m.any()
         else:
             np.testing.assert_allclose(frame.depth_m, frames[index].depth_m, atol=6e-4)
+        if "untracked" in flags.get(session.sequence.frame_ids[index], {}).get("flags", ()):
+            continue  # its labels follow a predicted pose (flagged above for review), not a measured one
         shown = [t for t in truths if any(i.instance_id == t.instance_id and i.mask.sum() > 30
                                           for i in frames[index].gt.objects())]
         assert sum(inst.mask.any() for inst in frame.gt.instances) >= len(shown) - 1
