@@ -120,6 +120,15 @@ def _unit_columns(vectors: np.ndarray) -> np.ndarray:
     return vectors / np.maximum(length, vectors.dtype.type(1e-12))
 
 
+def _ambient_columns(n: np.ndarray, lighting: Lighting) -> np.ndarray:
+    """(3, N) ambient irradiance of unit normals ``n`` (3, N), in their dtype: full from the up
+    direction, half for surfaces facing down."""
+    kind = n.dtype.type
+    up = lighting.up.astype(n.dtype)
+    facing_up = n[0] * up[0] + n[1] * up[1] + n[2] * up[2]
+    return (kind(0.75) + kind(0.25) * facing_up)[None, :] * lighting.ambient.astype(n.dtype)[:, None]
+
+
 def facing_lights(points: np.ndarray, normals: np.ndarray, lighting: Lighting) -> np.ndarray:
     """(L, N) bool: whether each surface point faces each light (a surface facing away is dark)."""
     if not lighting.lights:
@@ -214,9 +223,7 @@ def shade(
     # operation as on rows (the dot products add x, y and z in that order, as einsum does)
     p, n = np.ascontiguousarray(points.T), np.ascontiguousarray(normals.T)
     view = _unit_columns(-p)
-    up = lighting.up.astype(f32)
-    facing_up = n[0] * up[0] + n[1] * up[1] + n[2] * up[2]
-    diffuse = (f32(0.75) + f32(0.25) * facing_up)[None, :] * lighting.ambient.astype(f32)[:, None]  # full from above, half facing down
+    diffuse = _ambient_columns(n, lighting)
     highlight = np.zeros_like(p)
     # normalised Blinn-Phong: a sharper highlight is brighter, its energy stays similar
     gain = (specular * (shininess + 8.0) / (8.0 * np.pi)).astype(f32)
@@ -251,8 +258,7 @@ def shadow_ratio(
     # on (3, N) columns, like ``shade``
     p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)
     n = np.ascontiguousarray(np.asarray(normals, dtype=np.float64).T)
-    up = lighting.up
-    full = (0.75 + 0.25 * (n[0] * up[0] + n[1] * up[1] + n[2] * up[2]))[None, :] * lighting.ambient[:, None]
+    full = _ambient_columns(n, lighting)
     shadowed = full.copy()
     for light, reaches in zip(lighting.lights, lit):
         to_light = _unit_columns(light.position[:, None] - p)

@@ -36,10 +36,8 @@ def crease_normals(vertices: np.ndarray, faces: np.ndarray, *, crease_deg: float
     # faces all within half the crease angle of their vertex's normal bend less than the crease
     # angle from each other: every corner there takes the vertex normal (most of a lathe)
     cos_to_vertex = np.einsum("ij,ij->i", np.take(face_normal, corner_face, axis=0), np.take(vertex_normal, corner_vertex, axis=0))
-    order = np.argsort(corner_vertex, kind="stable")
-    used = np.flatnonzero(np.bincount(corner_vertex, minlength=count))
     worst = np.ones(count)
-    worst[used] = np.minimum.reduceat(cos_to_vertex[order], np.searchsorted(corner_vertex[order], used))
+    np.minimum.at(worst, corner_vertex, cos_to_vertex)  # per vertex, its most bent face
     smooth = (worst >= np.cos(np.radians(crease_deg / 2.0))) & (length > 0)
     normals = np.take(vertex_normal, corner_vertex, axis=0)
 
