@@ -312,6 +312,32 @@ def test_objects_share_shadow_rays_within_a_surface(monkeypatch):
     assert differ.mean() < 0.03
 
 
+def test_a_pixel_across_an_object_edge_from_its_blocks_top_left_traces_its_own_shadow_rays(monkeypatch):
+    """A bar in front of a panel that another box shadows: the panel's pixels whose block's
+    top-left pixel is on the bar (or a depth step away) get exactly their own shadow rays."""
+    from nocs_studio.synth import render as render_module
+
+    k = CAMERA_INTRINSICS.scaled(0.5)
+    lighting = Lighting((Light(np.array([0.6, -0.4, 0.0]), np.full(3, 0.8)),), np.full(3, 0.1), UP)
+    objects = [
+        _place(_cube((0.8, 0.6, 0.02)), np.eye(3), [0.0, 0.0, 1.3], instance_id=1),  # the panel
+        _place(_cube((0.1, 0.1, 0.1)), np.eye(3), [0.25, -0.05, 1.05], instance_id=2),  # shadows it
+        _place(_cube((0.02, 0.5, 0.02)), np.eye(3), [0.115, 0.0, 0.9], instance_id=3),  # across the shadow
+    ]
+    monkeypatch.setattr(render_module, "SHADOW_STEP", 1)
+    one = render(objects, k, lighting=lighting)
+    monkeypatch.setattr(render_module, "SHADOW_STEP", 2)
+    blocks = render(objects, k, lighting=lighting)
+    ids, depth = one.instance_ids, one.object_depth_m
+    rows, cols = np.nonzero(ids > 0)
+    top = (rows - rows % 2, cols - cols % 2)
+    apart = (ids[top] != ids[rows, cols]) | (np.abs(depth[top] - depth[rows, cols]) > render_module.SHADOW_JOIN_DEPTH_M)
+    apart &= ids[top] > 0
+    assert apart.sum() > 100
+    # (sharing the top-left's rays regardless would change 37 of them: checked by forcing it)
+    np.testing.assert_array_equal(blocks.rgb[rows[apart], cols[apart]], one.rgb[rows[apart], cols[apart]])
+
+
 def test_srgb_table_gives_the_formula_codes():
     from nocs_studio.synth.shading import _SRGB_EDGES, _srgb_formula, linear_from_srgb, srgb_from_linear
 
