@@ -5,6 +5,12 @@ object. The scene points above the support plane near the click are clustered (o
 the cluster under the click is the object. Its box is upright (y along the plane normal, standing on
 the plane), with the yaw and the two horizontal extents from the footprint's minimum-area rectangle
 (``cv2.minAreaRect`` of the points projected on the plane) and the height from the highest points.
+
+A mug's box has its x along the handle (the canonical +x) when the handle is seen: its body is a
+circle in the footprint, and the handle's points lie outside it. The rectangle alone gets a mug
+wrong: a round body with a small handle has no clear longer side (measured on a generated 60-frame
+scan: the rectangle's axis 24 deg off on one run in twelve, its x extent 31 % short, and the
+template refined from it 70-170 deg wrong).
 """
 
 from __future__ import annotations
@@ -13,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nocs_studio.categories import is_symmetric
+from nocs_studio.categories import MUG, is_symmetric
 from nocs_studio.errors import NocsError
 from nocs_studio.geometry import Intrinsics, make_transform, rotation_about_y, transform_points
 
@@ -33,7 +39,8 @@ class BoxInit:
             the footprint's longer side (for symmetric classes: yaw 0 in the plane's frame).
         size_m: (3,) extents along the box's x, y (height), z.
         point_index: indices (into the scene points) of the object's points.
-        yaw_rad: rotation about the plane normal from the plane frame's x axis, in [0, pi).
+        yaw_rad: rotation about the plane normal from the plane frame's x axis, in [0, pi) (a mug
+            whose handle is seen: in [0, 2 pi), x towards the handle).
     """
 
     world_pose: np.ndarray
@@ -131,6 +138,43 @@ def _cluster_over(points: np.ndarray, labels: np.ndarray, click: np.ndarray, pla
     return best
 
 
+def handle_direction(footprint: np.ndarray, *, min_points: int = 15, rounds: int = 8) -> np.ndarray | None:
+    """The unit direction, in the footprint's plane, from a mug's axis to its handle; None when unseen.
+
+    A circle is fitted to the footprint by least squares (Kasa's linear fit), then refitted to the
+    points near it (within 2.5 median residuals, at least 3 mm), which drops the handle's points;
+    the handle is the points well outside the body (beyond 15 % of its radius, at least 5 mm), all
+    on one side of it. None also when most points are not near the circle (not a round body).
+
+    Args:
+        footprint: (N, 2) the object's points projected on the support plane.
+        min_points: the fewest points outside the body that make a handle.
+        rounds: refits of the circle.
+    """
+    footprint = np.asarray(footprint, dtype=np.float64)
+    if len(footprint) < 3 * min_points:
+        return None
+    near = np.ones(len(footprint), dtype=bool)
+    for _ in range(rounds):
+        # |p - c|^2 = r^2 is linear in (c, r^2 - |c|^2)
+        design = np.c_[2 * footprint[near], np.ones(int(near.sum()))]
+        solution = np.linalg.lstsq(design, (footprint[near] ** 2).sum(axis=1), rcond=None)[0]
+        centre = solution[:2]
+        radius = float(np.sqrt(max(solution[2] + centre @ centre, 0.0)))
+        residual = np.linalg.norm(footprint - centre, axis=1) - radius
+        near = np.abs(residual) < max(0.003, 2.5 * float(np.median(np.abs(residual[near]))))
+        if near.sum() < 3 * min_points:
+            return None
+    outside = residual > max(0.005, 0.15 * radius)
+    if near.sum() < 0.6 * len(footprint) or outside.sum() < min_points:
+        return None  # not a round body, or no handle seen
+    directions = footprint[outside] - centre
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    mean = directions.mean(axis=0)
+    # one handle lies on one side; a box's corners stick out on all four
+    return mean / np.linalg.norm(mean) if np.linalg.norm(mean) > 0.9 else None
+
+
 def fit_upright_box(
     points: np.ndarray,
     plane: SupportPlane,
@@ -153,7 +197,8 @@ def fit_upright_box(
         normals: (N, 3) their outward (camera-facing) normals, zero where unknown; without them
             every face uses the trimmed extreme.
         class_id: for a class symmetric about y (bottle, bowl, can) the yaw is meaningless: it is
-            snapped to 0 and the two horizontal extents made equal.
+            snapped to 0 and the two horizontal extents made equal; a mug's x is towards its
+            handle (``handle_direction``) when the handle is seen.
         top_percentile: the fallback face position: this percentile of the points' heights, or
             of their positions along a horizontal box axis (robust to stray points).
         min_face_points: the fewest points on a face for its median to be used.
@@ -175,6 +220,9 @@ def fit_upright_box(
     # the box x axis runs along the longer side, at angle ``yaw`` from the frame's x towards its z;
     # R_y(a) maps x to (cos a, 0, -sin a), so that axis is R_y(-yaw) x
     yaw = float(np.mod(np.arctan2(long_side[1], long_side[0]), np.pi))
+    handle = handle_direction(footprint) if class_id == MUG else None
+    if handle is not None:
+        yaw = float(np.mod(np.arctan2(handle[1], handle[0]), 2 * np.pi))
     # the faces along the rectangle's axes: the rectangle itself hugs the noise's outer tail
     axis_x = np.array([np.cos(yaw), np.sin(yaw)])
     axis_z = np.array([-np.sin(yaw), np.cos(yaw)])
@@ -199,7 +247,7 @@ def fit_upright_box(
     (lo_x, hi_x), (lo_z, hi_z) = extents
     w, d = hi_x - lo_x, hi_z - lo_z
     cx, cz = (lo_x + hi_x) / 2 * axis_x + (lo_z + hi_z) / 2 * axis_z
-    if d > w:  # the faces moved the longer side: keep x along it
+    if d > w and handle is None:  # the faces moved the longer side: keep x along it
         w, d, yaw = d, w, float(np.mod(yaw + np.pi / 2, np.pi))
     height = face(local[:, 1], None if local_normals is None else local_normals[:, 1], 1.0)
     size = np.array([w, height, d], dtype=np.float64)

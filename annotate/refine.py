@@ -4,8 +4,11 @@ The object's scene points (``Reconstruction.measured_points`` inside its grown b
 table) are registered to the model (point-to-plane ICP, open3d, the model's exact normals as the
 target's): the scene sees only part of the object, so the partial cloud goes to the whole model,
 not the other way round. The click box gives the yaw only modulo the footprint's symmetry, so for a
-class with a front (mug, camera, laptop) ICP starts from the four yaws about the box's vertical
-axis and the best fit (most scene points on the model, then the lowest RMS) wins.
+class with a front (mug, camera, laptop) ICP starts from ``yaw_hypotheses`` yaws about the box's
+vertical axis, the box's own first, and the best fit (most scene points near the model, then the
+lowest RMS) wins. A mug's click box already points at its handle when the handle is seen
+(``init_objects.handle_direction``): the other starts all reach about the same share of points
+(the round body fits at any yaw), so the box's yaw is what makes the choice safe.
 
 Size: a scan knows its size. A template is re-sized from the refined points: along x and z the
 scene points and their closest template points are related by a least-squares scale and offset
@@ -49,6 +52,11 @@ class RefineSettings:
             normal, its bottom on it): a template's profile differs from the object's, and the
             free fit slides along the mismatch (measured: 2 cm on a bottle), while the contact
             with the table is exact.
+        round_template_distance_m: the finest ICP distance for the template of a class symmetric
+            about y: its profile is not the object's, and finer than this only the heights where
+            the two agree are inliers, on whichever side those are seen, and the fit slides there
+            (measured on a generated bowl, 12 scans: centre off by 1.6-7.1 mm at 3 mm, 2.8-3.3 mm
+            at 5 mm; bottles and cans alike or better).
     """
 
     margin_m: float = 0.02
@@ -61,6 +69,7 @@ class RefineSettings:
     select_distance_m: float = 0.01
     top_percentile: float = 99.0
     upright_template: bool = True
+    round_template_distance_m: float = 0.005
 
 
 @dataclass(frozen=True)
@@ -99,25 +108,19 @@ def object_points(points: np.ndarray, world_pose: np.ndarray, size_m: np.ndarray
 def _model_cloud(model: ObjectModel, count: int):
     """``count`` points sampled on the model (with its face normals), and the part index of each.
 
-    Each part is sampled on its own, in proportion to its area, so that every point knows its part.
+    Drawn with a fixed seed (open3d's sampler draws from its global generator), so that a run's
+    outcome does not hang on the draw: one wrong yaw in three came from it on a generated mug.
+    open3d's ICP itself still varies in the last digits from run to run (about 1 mm on a bowl
+    template, also with one thread).
     """
     import open3d as o3d
+    import trimesh
 
-    vertices = o3d.utility.Vector3dVector(model.metric_vertices())
-    faces = model.faces.astype(np.int32)
-    parts = np.asarray(model.shape.face_parts)
-    meshes, areas = [], []
-    for part in np.unique(parts):
-        mesh = o3d.geometry.TriangleMesh(vertices, o3d.utility.Vector3iVector(faces[parts == part]))
-        mesh.compute_triangle_normals()
-        meshes.append((int(part), mesh))
-        areas.append(mesh.get_surface_area())
-    counts = np.maximum(1, np.round(count * np.asarray(areas) / max(sum(areas), 1e-12))).astype(int)
-    cloud, labels = o3d.geometry.PointCloud(), []
-    for (part, mesh), n in zip(meshes, counts):
-        cloud += mesh.sample_points_uniformly(int(n), use_triangle_normal=True)
-        labels.append(np.full(int(n), part, dtype=np.int64))
-    return cloud, np.concatenate(labels)
+    mesh = trimesh.Trimesh(model.metric_vertices(), model.faces, process=False)
+    samples, faces = trimesh.sample.sample_surface(mesh, count, seed=0)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(samples))
+    cloud.normals = o3d.utility.Vector3dVector(mesh.face_normals[faces])
+    return cloud, np.asarray(model.shape.face_parts)[faces].astype(np.int64)
 
 
 def _icp(source, target, world_pose: np.ndarray, distances: tuple[float, ...]) -> tuple[np.ndarray, float, float]:
@@ -274,10 +277,13 @@ def refine_object(
             candidate_model, target = model, scan_target
             pose, fitness, rmse = _icp(source, target, pose, settings.distances_m)
         else:
+            distances = settings.distances_m
+            if is_symmetric(class_id):
+                distances = tuple(d for d in distances if d >= settings.round_template_distance_m)
             for _ in range(settings.resize_rounds):
                 candidate_model = category_template(class_id, size)
                 target, target_parts = _model_cloud(candidate_model, settings.model_points)
-                pose, fitness, rmse = _icp(source, target, pose, settings.distances_m)
+                pose, fitness, rmse = _icp(source, target, pose, distances)
                 upright = settings.upright_template and plane is not None
                 if upright:
                     pose = stand_upright(pose, size, plane)
@@ -297,10 +303,10 @@ def refine_object(
                         size[1] = float(np.percentile(heights, settings.top_percentile))
             candidate_model = category_template(class_id, size)
             target, _ = _model_cloud(candidate_model, settings.model_points)
-            pose, fitness, rmse = _icp(source, target, pose, settings.distances_m[-2:])
+            pose, fitness, rmse = _icp(source, target, pose, distances[-2:])
             if settings.upright_template and plane is not None:
                 pose = stand_upright(pose, size, plane)
-                fitness, rmse = _evaluate(source, target, pose, settings.distances_m[-1])
+                fitness, rmse = _evaluate(source, target, pose, distances[-1])
         # which start won: the share of scene points near the model at a loose distance, where a
         # handle or a lens that only roughly matches the template's still counts (at the fine
         # distance only the body does, the same on every side); near-ties go to the tighter fit

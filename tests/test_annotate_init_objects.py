@@ -101,3 +101,51 @@ def test_a_click_into_a_bowl_picks_the_bowl_and_its_box_ignores_the_inner_wall()
     # faces at the median of their points: on a round wall that is a little inside the rim
     np.testing.assert_allclose(init.size_m, [0.2, 0.06, 0.2], atol=0.012)
     np.testing.assert_allclose(init.world_pose[:3, 3], [0.0, 0.03, 0.0], atol=0.003)
+
+
+def _mug_points(rng: np.random.Generator, handle_yaw: float, *, with_handle: bool = True):
+    """A mug on the plane y = 0 (body radius 4 cm, 9 cm tall, a handle reaching 2.6 cm out at ``handle_yaw``)."""
+    angle = rng.uniform(0, 2 * np.pi, 3000)
+    radius = np.where(np.arange(3000) < 2000, 0.04, 0.036)  # outer wall, and the inner wall seen over the rim
+    height = rng.uniform(0.0, 0.09, 3000)
+    body = np.stack([radius * np.cos(angle), height, radius * np.sin(angle)], axis=1)
+    outward = np.stack([np.cos(angle), np.zeros(3000), np.sin(angle)], axis=1)
+    normals = np.where((np.arange(3000) < 2000)[:, None], outward, -outward)
+    if not with_handle:
+        return body, normals
+    # a C-shaped handle in the mug's x-y plane, 8 mm wide, from the wall out to x = 6.6 cm
+    t = rng.uniform(-np.pi / 2, np.pi / 2, 300)
+    handle = np.stack([0.04 + 0.026 * np.cos(t), 0.045 + 0.025 * np.sin(t), rng.uniform(-0.004, 0.004, 300)], axis=1)
+    turn = np.array([[np.cos(handle_yaw), 0, np.sin(handle_yaw)], [0, 1, 0], [-np.sin(handle_yaw), 0, np.cos(handle_yaw)]])
+    handle = handle @ turn.T
+    handle_normals = np.stack([np.cos(t), np.sin(t), np.zeros(300)], axis=1) @ turn.T  # its outer side
+    return np.vstack([body, handle]), np.vstack([normals, handle_normals])
+
+
+@pytest.mark.parametrize("handle_yaw_deg", [0.0, 100.0, 235.0])
+def test_a_mugs_box_points_x_at_its_handle(handle_yaw_deg):
+    from annotate.support_plane import SupportPlane
+
+    yaw = np.radians(handle_yaw_deg)
+    points, normals = _mug_points(np.random.default_rng(1), yaw)
+    plane = SupportPlane(np.array([0.0, 1.0, 0.0]), 0.0, 1000, 0.001)
+    init = init_box_from_click(points, np.array([0.0, 0.09, 0.04]), plane, normals=normals, class_id=MUG)
+    handle_axis = np.array([np.cos(yaw), 0.0, -np.sin(yaw)])  # the mug's +x, turned by the yaw about y
+    angle = np.degrees(np.arccos(np.clip(init.world_pose[:3, 0] @ handle_axis, -1.0, 1.0)))
+    assert angle < 2.0  # the direction, not only the axis: a half-turn would put the handle behind
+    # x spans the body and the handle's reach (4 + 6.6 cm), z the body's diameter (the faces at the
+    # median of their points: on a round wall a little inside)
+    np.testing.assert_allclose(init.size_m, [0.106, 0.09, 0.08], atol=0.006)
+
+
+def test_a_mug_without_a_seen_handle_and_a_box_have_no_handle_direction(scene):
+    from annotate.init_objects import handle_direction
+
+    body, _ = _mug_points(np.random.default_rng(2), 0.0, with_handle=False)
+    assert handle_direction(body[:, [0, 2]]) is None
+    scan, result = scene
+    box = scan.boxes[0]
+    local = transform_points(np.linalg.inv(box.world_pose), result.measured_points)
+    inside = np.all(np.abs(local) <= box.size_m / 2 + 0.005, axis=1) & (local[:, 1] > -box.size_m[1] / 2 + 0.012)
+    assert inside.sum() > 200
+    assert handle_direction(local[inside][:, [0, 2]]) is None  # its corners stick out on every side
