@@ -45,7 +45,11 @@ class RefineSettings:
         model_points: points sampled on the model (the ICP target).
         resize_rounds: ICP / re-size alternations for a template.
         max_resize_step: a re-size round changes an extent by at most this factor.
-        select_distance_m: the best start is the one with the most scene points this close to the model.
+        select_distance_m: the best start has the lowest truncated quadratic cost at this distance
+            (a scene point costs its squared distance to the model, at most this distance squared).
+            Measured on a generated mug and its scan: the former key (the share of points within
+            it, then within the finest distance, both rounded) took a start 1.5 deg off over one
+            0.4 deg off on 3 of 18 runs.
         top_percentile: an upright template's height is this percentile of its points' heights.
         yaw_hypotheses: starting yaws (evenly spaced about the box's vertical) for a class with a front.
         upright_template: a template's pose is kept upright on the support plane (y along its
@@ -307,13 +311,13 @@ def refine_object(
             if settings.upright_template and plane is not None:
                 pose = stand_upright(pose, size, plane)
                 fitness, rmse = _evaluate(source, target, pose, distances[-1])
-        # which start won: the share of scene points near the model at a loose distance, where a
-        # handle or a lens that only roughly matches the template's still counts (at the fine
-        # distance only the body does, the same on every side); near-ties go to the tighter fit
-        coverage, _ = _evaluate(source, target, pose, settings.select_distance_m)
-        key = (round(coverage, 2), round(fitness, 2), -rmse)
-        if best is None or key > best[0]:
-            best = (key, pose, candidate_model, fitness, rmse)
+        # which start won: the lowest truncated quadratic cost at a loose distance, where a handle
+        # or a lens that only roughly matches the template's still counts (at the fine distance only
+        # the body does, the same on every side); a point beyond it costs as much as one at it
+        coverage, near_rmse = _evaluate(source, target, pose, settings.select_distance_m)
+        cost = (1 - coverage) * settings.select_distance_m ** 2 + coverage * near_rmse ** 2
+        if best is None or cost < best[0]:
+            best = (cost, pose, candidate_model, fitness, rmse)
     _, pose, chosen, fitness, rmse = best
     if fitness < 0.5:
         warnings.append(f"weak fit: only {100 * fitness:.0f}% of the object's scene points lie on the model")
