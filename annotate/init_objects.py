@@ -8,9 +8,9 @@ the plane), with the yaw and the two horizontal extents from the footprint's min
 
 A mug's box has its x along the handle (the canonical +x) when the handle is seen: its body is a
 circle in the footprint, and the handle's points lie outside it. The rectangle alone gets a mug
-wrong: a round body with a small handle has no clear longer side (measured on a generated 60-frame
-scan: the rectangle's axis 24 deg off on one run in twelve, its x extent 31 % short, and the
-template refined from it 70-170 deg wrong).
+wrong: a round body with a small handle has no clear longer side (measured on 12 reconstructions
+of a generated 60-frame scan: the box's x extent 30-31 % short on 2, turned by 24 deg on one of
+them, and a template refined from that box 70-170 deg wrong on some runs).
 """
 
 from __future__ import annotations

@@ -5,8 +5,8 @@ table) are registered to the model (point-to-plane ICP, open3d, the model's exac
 target's): the scene sees only part of the object, so the partial cloud goes to the whole model,
 not the other way round. The click box gives the yaw only modulo the footprint's symmetry, so for a
 class with a front (mug, camera, laptop) ICP starts from ``yaw_hypotheses`` yaws about the box's
-vertical axis, the box's own first, and the best fit (most scene points near the model, then the
-lowest RMS) wins. A mug's click box already points at its handle when the handle is seen
+vertical axis, the box's own first, and the best fit (the lowest truncated quadratic cost, see
+``RefineSettings.select_distance_m``) wins. A mug's click box already points at its handle when the handle is seen
 (``init_objects.handle_direction``): the other starts all reach about the same share of points
 (the round body fits at any yaw), so the box's yaw is what makes the choice safe.
 
@@ -113,7 +113,7 @@ def _model_cloud(model: ObjectModel, count: int):
     """``count`` points sampled on the model (with its face normals), and the part index of each.
 
     Drawn with a fixed seed (open3d's sampler draws from its global generator), so that a run's
-    outcome does not hang on the draw: one wrong yaw in three came from it on a generated mug.
+    outcome does not hang on the draw (on one captured mug scan, one seed in three gave a wrong yaw).
     open3d's ICP itself still varies in the last digits from run to run (about 1 mm on a bowl
     template, also with one thread).
     """
