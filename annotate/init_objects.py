@@ -143,8 +143,8 @@ def handle_direction(footprint: np.ndarray, *, min_points: int = 15, rounds: int
 
     A circle is fitted to the footprint by least squares (Kasa's linear fit), then refitted to the
     points near it (within 2.5 median residuals, at least 3 mm), which drops the handle's points;
-    the handle is the points well outside the body (beyond 15 % of its radius, at least 5 mm), all
-    on one side of it. None also when most points are not near the circle (not a round body).
+    the handle is the points well outside the body (beyond 15 % of its radius, 5 median residuals
+    and 5 mm), all on one side of it. None also when most points are not near the circle (not a round body).
 
     Args:
         footprint: (N, 2) the object's points projected on the support plane.
@@ -162,10 +162,13 @@ def handle_direction(footprint: np.ndarray, *, min_points: int = 15, rounds: int
         centre = solution[:2]
         radius = float(np.sqrt(max(solution[2] + centre @ centre, 0.0)))
         residual = np.linalg.norm(footprint - centre, axis=1) - radius
-        near = np.abs(residual) < max(0.003, 2.5 * float(np.median(np.abs(residual[near]))))
+        spread = float(np.median(np.abs(residual[near])))
+        near = np.abs(residual) < max(0.003, 2.5 * spread)
         if near.sum() < 3 * min_points:
             return None
-    outside = residual > max(0.005, 0.15 * radius)
+    # beyond the noise's tail too: on a coarse scan (2 mm median residual) the wall's noise
+    # reaches 6-9 mm out on every side
+    outside = residual > max(0.005, 0.15 * radius, 5 * spread)
     if near.sum() < 0.6 * len(footprint) or outside.sum() < min_points:
         return None  # not a round body, or no handle seen
     directions = footprint[outside] - centre

@@ -8,7 +8,7 @@ import pytest
 from annotate.init_objects import InitError, click_to_world, init_box_from_click
 from annotate.reconstruct import reconstruct
 from annotate.sim_scan import simulate_tabletop_scan
-from nocs_studio.categories import CAN, MUG
+from nocs_studio.categories import CAMERA, CAN, MUG
 from nocs_studio.geometry import CAMERA_INTRINSICS, project, transform_points
 
 
@@ -31,7 +31,7 @@ def test_clicked_boxes_are_recovered(scene, with_normals, size_tolerance):
     normals = result.measured_normals if with_normals else None
     for box in scan.boxes:
         click = box.center + np.array([0.01, box.size_m[1] / 2, -0.01])  # on the top face, off centre
-        init = init_box_from_click(result.measured_points, click, result.plane, normals=normals, class_id=MUG)
+        init = init_box_from_click(result.measured_points, click, result.plane, normals=normals, class_id=CAMERA)
         np.testing.assert_allclose(init.world_pose[:3, 3], box.center, atol=size_tolerance)
         assert init.size_m[1] == pytest.approx(box.size_m[1], abs=size_tolerance)
         np.testing.assert_allclose(sorted(init.size_m[[0, 2]]), sorted(box.size_m[[0, 2]]), atol=size_tolerance)
@@ -138,14 +138,29 @@ def test_a_mugs_box_points_x_at_its_handle(handle_yaw_deg):
     np.testing.assert_allclose(init.size_m, [0.106, 0.09, 0.08], atol=0.006)
 
 
-def test_a_mug_without_a_seen_handle_and_a_box_have_no_handle_direction(scene):
+def test_a_mug_without_a_seen_handle_and_a_box_seen_all_round_have_no_handle_direction():
     from annotate.init_objects import handle_direction
 
     body, _ = _mug_points(np.random.default_rng(2), 0.0, with_handle=False)
     assert handle_direction(body[:, [0, 2]]) is None
-    scan, result = scene
-    box = scan.boxes[0]
-    local = transform_points(np.linalg.inv(box.world_pose), result.measured_points)
-    inside = np.all(np.abs(local) <= box.size_m / 2 + 0.005, axis=1) & (local[:, 1] > -box.size_m[1] / 2 + 0.012)
-    assert inside.sum() > 200
-    assert handle_direction(local[inside][:, [0, 2]]) is None  # its corners stick out on every side
+    # a 17 x 10 cm box's outline: its corners stick out of any circle on every side
+    rng = np.random.default_rng(3)
+    t = rng.uniform(-1.0, 1.0, 4000)
+    side = rng.integers(0, 4, 4000)
+    outline = np.where((side < 2)[:, None], np.stack([0.085 * t, np.where(side == 0, 0.05, -0.05)], axis=1),
+                       np.stack([np.where(side == 2, 0.085, -0.085), 0.05 * t], axis=1))
+    assert handle_direction(outline + rng.normal(0.0, 0.001, outline.shape)) is None
+
+
+def test_a_coarse_scans_wall_noise_is_not_taken_for_the_handle():
+    from annotate.init_objects import handle_direction
+
+    # a mug seen at 160x120: the wall's points scatter by a few mm, out to 6-9 mm on every side
+    rng = np.random.default_rng(4)
+    yaw = np.radians(140.0)
+    points, _ = _mug_points(rng, yaw)
+    footprint = points[:, [0, 2]] + rng.normal(0.0, 0.0033, (len(points), 2))
+    direction = handle_direction(footprint)
+    assert direction is not None
+    angle = np.degrees(np.arccos(np.clip(direction @ [np.cos(yaw), -np.sin(yaw)], -1.0, 1.0)))
+    assert angle < 5.0
