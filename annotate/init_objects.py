@@ -36,7 +36,8 @@ class BoxInit:
 
     Attributes:
         world_pose: 4x4 rigid box-to-world transform: box centre, y up (the plane normal), x along
-            the footprint's longer side (for symmetric classes: yaw 0 in the plane's frame).
+            the footprint's longer side (for symmetric classes: yaw 0 in the plane's frame; a mug
+            whose handle is seen: x towards the handle).
         size_m: (3,) extents along the box's x, y (height), z.
         point_index: indices (into the scene points) of the object's points.
         yaw_rad: rotation about the plane normal from the plane frame's x axis, in [0, pi) (a mug

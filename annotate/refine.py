@@ -59,8 +59,8 @@ class RefineSettings:
         round_template_distance_m: the finest ICP distance for the template of a class symmetric
             about y: its profile is not the object's, and finer than this only the heights where
             the two agree are inliers, on whichever side those are seen, and the fit slides there
-            (measured on a generated bowl, 12 scans: centre off by 1.6-7.1 mm at 3 mm, 2.8-3.3 mm
-            at 5 mm; bottles and cans alike or better).
+            (measured on 12 reconstructions of a generated scan, worst centre error at 3 / 5 mm:
+            bowl 7.1 / 3.3 mm, bottle 2.16 / 1.79 mm, can 1.57 / 1.65 mm).
     """
 
     margin_m: float = 0.02

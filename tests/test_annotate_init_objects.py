@@ -138,18 +138,19 @@ def test_a_mugs_box_points_x_at_its_handle(handle_yaw_deg):
     np.testing.assert_allclose(init.size_m, [0.106, 0.09, 0.08], atol=0.006)
 
 
-def test_a_mug_without_a_seen_handle_and_a_box_seen_all_round_have_no_handle_direction():
+def test_no_handle_direction_without_one_handle_on_a_round_body():
     from annotate.init_objects import handle_direction
 
-    body, _ = _mug_points(np.random.default_rng(2), 0.0, with_handle=False)
-    assert handle_direction(body[:, [0, 2]]) is None
-    # a 17 x 10 cm box's outline: its corners stick out of any circle on every side
-    rng = np.random.default_rng(3)
-    t = rng.uniform(-1.0, 1.0, 4000)
-    side = rng.integers(0, 4, 4000)
-    outline = np.where((side < 2)[:, None], np.stack([0.085 * t, np.where(side == 0, 0.05, -0.05)], axis=1),
-                       np.stack([np.where(side == 2, 0.085, -0.085), 0.05 * t], axis=1))
-    assert handle_direction(outline + rng.normal(0.0, 0.001, outline.shape)) is None
+    rng = np.random.default_rng(2)
+    body, _ = _mug_points(rng, 0.0, with_handle=False)
+    assert handle_direction(body[:, [0, 2]]) is None  # nothing outside the wall
+    # parts sticking out on opposite sides (two handles, or a neighbour's edges): no one direction
+    one, _ = _mug_points(rng, 0.0)
+    other, _ = _mug_points(rng, np.pi)
+    assert handle_direction(np.vstack([one, other[3000:]])[:, [0, 2]]) is None
+    # a neighbouring can merged into the segment: most points are not on one circle
+    can = np.stack([0.1 + 0.03 * np.cos(t := rng.uniform(0, 2 * np.pi, 3000)), 0.03 * np.sin(t)], axis=1)
+    assert handle_direction(np.vstack([one[:, [0, 2]], can])) is None
 
 
 def test_a_coarse_scans_wall_noise_is_not_taken_for_the_handle():
