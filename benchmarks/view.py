@@ -43,7 +43,7 @@ def _model_run(folder: Path, *, frames: int) -> dict:
     from viewer.app import App
     from viewer.box_scene import write_box_scene
     from viewer.model_predictions import ModelPredictions
-    from viewer.sources import open_source
+    from nocs_studio.io.sources import open_source
 
     scene = write_box_scene(folder / "scene", frames=frames, intrinsics=REAL275_INTRINSICS)
     torch.manual_seed(0)
@@ -78,7 +78,7 @@ def run(*, quick: bool) -> dict:
     from viewer.app import App
     from viewer.box_scene import write_box_scene
     from viewer.predictions import ResultsPredictions
-    from viewer.sources import open_source
+    from nocs_studio.io.sources import open_source
 
     frames = 20 if quick else 100
     with tempfile.TemporaryDirectory(prefix="nocs-bench-view-") as tmp:

@@ -105,7 +105,7 @@ def demo_sequence(
 
     Returns:
         The scene folder (``.../real/test/scene_1``; its ``gts`` and ``obj_models`` lie beside
-        ``real``), ready for ``viewer.open_source``.
+        ``real``), ready for ``nocs_studio.io.open_source``.
 
     Raises:
         NocsError: bad ``frames`` / ``scale``; DataError: the cache folder cannot be written.

@@ -14,7 +14,7 @@ from viewer.frame_cache import downsample_cloud
 from viewer.object_rows import object_rows
 from viewer.predictions import PredictedObject, ResultsPredictions
 from viewer.scene_panel import SELECTED_COLOR, line_color
-from viewer.sources import open_source
+from nocs_studio.io.sources import open_source
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ from nocs_studio.io.results import load_result
 from viewer.app import App
 from viewer.box_scene import write_box_scene
 from viewer.predictions import ResultsPredictions
-from viewer.sources import open_source
+from nocs_studio.io.sources import open_source
 
 
 @pytest.fixture(scope="module")

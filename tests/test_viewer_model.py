@@ -19,7 +19,7 @@ from viewer.box_scene import write_box_scene
 from viewer.model_predictions import ModelPredictions, find_checkpoints
 from viewer.object_clouds import INLIER_COLOR, OUTLIER_COLOR, object_cloud
 from viewer.predictions import PredictedObject
-from viewer.sources import open_source
+from nocs_studio.io.sources import open_source
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from .model_predictions import ModelPredictions, find_checkpoints
 from .predictions import FramePredictions, PredictedObject, PredictionSource, ResultsPredictions
-from .sources import FrameSource, NocsDatasetSource, open_source
+from nocs_studio.io.sources import FrameSource, NocsDatasetSource, open_source
 
 __all__ = [
     "App",

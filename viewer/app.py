@@ -20,7 +20,7 @@ from .object_table import ObjectTable
 from .predictions import PredictionSource
 from .scene_panel import ScenePanel
 from .serve import local_url
-from .sources import FrameSource
+from nocs_studio.io.sources import FrameSource
 
 
 class App:
@@ -30,7 +30,7 @@ class App:
     controls. Frame changes are serialised (viser runs callbacks in a thread pool).
 
     Args:
-        source: the frames (``viewer.open_source``).
+        source: the frames (``nocs_studio.io.open_source``).
         predictions: the detections (``ResultsPredictions``, ``ModelPredictions``: then a Model
             panel with the checkpoint choice and the inference's progress), or None.
         host: interface to bind; 127.0.0.1 keeps the data on this machine.

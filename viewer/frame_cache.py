@@ -25,7 +25,7 @@ from nocs_studio.overlays import depth_to_rgb, nocs_to_rgb
 from .object_clouds import ObjectCloud, object_cloud
 from .object_rows import ObjectRow, frame_ground_truth, object_rows
 from .predictions import FramePredictions, PredictionSource
-from .sources import FrameSource
+from nocs_studio.io.sources import FrameSource
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from pathlib import Path
 from nocs_studio.errors import DataError, NocsError
 
 from .predictions import ResultsPredictions
-from .sources import open_source
+from nocs_studio.io.sources import open_source
 
 
 def run_viewer(
@@ -31,7 +31,7 @@ def run_viewer(
     load show in the UI (and the terminal) and the server keeps running.
 
     Args:
-        path: what to open (``viewer.open_source``).
+        path: what to open (``nocs_studio.io.open_source``).
         results_dir: folder of results pickles to show as detections.
         model: a checkpoint to run on the frames instead (in the background, cached per frame).
         device: torch device of the model (``"auto"``: CUDA when available).

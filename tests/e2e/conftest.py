@@ -63,7 +63,7 @@ def viewer_app(tmp_path_factory):
     from viewer.app import App
     from viewer.box_scene import write_box_scene
     from viewer.predictions import ResultsPredictions
-    from viewer.sources import open_source
+    from nocs_studio.io.sources import open_source
 
     scene = write_box_scene(tmp_path_factory.mktemp("e2e"), frames=4, intrinsics=REAL275_INTRINSICS.scaled(0.5))
     source = open_source(scene.root, gts_dir=scene.gts_dir)

@@ -13,7 +13,7 @@ pytestmark = pytest.mark.browser
 def sequence_app(tmp_path_factory):
     from nocs_studio.synth.sequence import generate_sequence
     from viewer.app import App
-    from viewer.sources import open_source
+    from nocs_studio.io.sources import open_source
 
     torch = pytest.importorskip("torch")
     from nocs_studio.model import build_model, save_checkpoint

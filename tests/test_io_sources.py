@@ -13,8 +13,8 @@ from nocs_studio.geometry import Intrinsics
 from nocs_studio.io.nocs_files import write_color, write_depth
 from viewer.box_scene import write_box_scene
 from viewer.predictions import ResultsPredictions, match_results_to_frames
-from viewer.rgbd_folder import RgbdFolderSource, read_intrinsics_file
-from viewer.sources import NocsDatasetSource, open_source
+from nocs_studio.io.rgbd_folder import RgbdFolderSource, read_intrinsics_file
+from nocs_studio.io.sources import NocsDatasetSource, open_source
 
 SMALL = Intrinsics(50.0, 50.0, 19.5, 14.5, 40, 30)
 

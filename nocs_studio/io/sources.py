@@ -1,4 +1,4 @@
-"""Where the viewer's frames come from: NOCS layouts or a generic RGB-D folder, detected automatically.
+"""Where frames come from (``view``, ``predict``): NOCS layouts or a generic RGB-D folder, detected automatically.
 
 A frame source has ``kind``, ``root``, ``frame_ids``, ``camera_to_world`` ((N, 4, 4) or None),
 ``len()`` and ``load(index) -> Frame`` (which raises ``DataError`` for an unreadable frame, so
@@ -12,8 +12,8 @@ from typing import Protocol
 
 import numpy as np
 
-from nocs_studio.errors import DataError
-from nocs_studio.frames import Frame
+from ..errors import DataError
+from ..frames import Frame
 
 from .rgbd_folder import RgbdFolderSource, looks_like_rgbd_folder
 
@@ -42,7 +42,7 @@ class NocsDatasetSource:
     kind = "NOCS dataset"
 
     def __init__(self, root: str | Path, *, gts_dir: str | Path | None = None):
-        from nocs_studio.io.dataset import find_gts_dir, open_nocs_dataset
+        from .dataset import find_gts_dir, open_nocs_dataset
 
         self.root = Path(root)
         self.dataset = open_nocs_dataset(root, gts_dir=gts_dir if gts_dir is not None else find_gts_dir(self.root))
@@ -58,7 +58,7 @@ class NocsDatasetSource:
 
 
 def open_source(path: str | Path, *, gts_dir: str | Path | None = None) -> FrameSource:
-    """Open ``path`` as the NOCS layout or a generic RGB-D folder (see ``viewer.rgbd_folder``).
+    """Open ``path`` as the NOCS layout or a generic RGB-D folder (see ``nocs_studio.io.rgbd_folder``).
 
     A folder with an intrinsics file is an RGB-D folder; otherwise the NOCS layouts are tried,
     then the RGB-D folder layouts (which then report the missing intrinsics file).

@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from nocs_studio.errors import DataError
-from nocs_studio.frames import Frame
-from nocs_studio.geometry import Intrinsics
-from nocs_studio.io.nocs_files import read_color, read_depth
+from ..errors import DataError
+from ..frames import Frame
+from ..geometry import Intrinsics
+from .nocs_files import read_color, read_depth
 
 INTRINSICS_NAMES = ("intrinsics.json", "intrinsics.txt")
 POSES_NAME = "poses.txt"
