@@ -24,10 +24,18 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     results = load_results_dir(args.results_dir)   # bad input is reported before heavy imports
     from .evaluate import evaluate
 
+    from .evaluate.detection_2d import evaluate_2d
+
     report = evaluate(results, protocol=args.protocol)
+    report_2d = evaluate_2d(results)
     print(report.format_table())
+    if report_2d.num_images:
+        print()
+        print(report_2d.format_table())
     if args.json:
-        atomic_write_text(args.json, json.dumps(report.to_dict(), indent=2) + "\n")
+        document = report.to_dict()
+        document["detection_2d"] = report_2d.to_dict() if report_2d.num_images else None
+        atomic_write_text(args.json, json.dumps(document, indent=2) + "\n")
         print(f"wrote {args.json}", file=sys.stderr)
     if args.plots:
         for path in report.write_plots(args.plots):
@@ -180,9 +188,17 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     summary = predict_dataset(
         args.data, args.out, method=args.method, checkpoint=args.model, gts_dir=args.gts,
         limit=args.limit, device=args.device, batch_size=args.batch_size, gt_masks=args.gt_masks, seed=args.seed,
+        write_json=not args.no_json,
     )
-    print(f"wrote {summary.frames} results pickles to {summary.out_dir} ({summary.detections} detections, "
-          f"{summary.failed_fits} dropped for a failed pose fit)", file=sys.stderr)
+    parts = []
+    if summary.pickles:
+        parts.append(f"{summary.pickles} results pickles to {summary.out_dir} (score them: nocs-studio eval {summary.out_dir})")
+    if summary.json_dir is not None:
+        parts.append(f"the detections of {summary.frames} frames to {summary.json_dir}")
+    if not summary.pickles:
+        parts.append("no results pickles (no ground truth: a NOCS dataset's gts folder, or boxes.json in an RGB-D folder)")
+    print(f"wrote {' and '.join(parts)}; {summary.detections} detections posed, {summary.failed_fits} failed pose fits"
+          + (" (in the JSON only)" if summary.failed_fits and summary.json_dir else ""), file=sys.stderr)
     return 0
 
 
@@ -369,13 +385,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "predict",
-        help="run the model (or a baseline) over a dataset and write results pickles for eval",
-        description="Detect objects and fit their poses in every frame of a NOCS dataset (CAMERA / REAL275 "
-        "layout) and write one results_*.pkl per frame (public format, with the GT of the data's gts folder) "
-        "so that `nocs-studio eval OUT` scores them.",
+        help="run the model (or a baseline) over a dataset or RGB-D folder: JSON per frame, results pickles for eval",
+        description="Detect objects and fit their poses in every frame of what `view` opens (a NOCS dataset in the "
+        "CAMERA / REAL275 layout, or an RGB-D folder: color/ + depth/ + intrinsics.json). Writes "
+        "OUT/detections/<frame>.json (class, score, 2D box, mask as COCO RLE, pose, size, fit status; see the README) "
+        "and, for frames with ground truth (the data's gts folder, or an RGB-D folder's boxes.json of 2D boxes), "
+        "one results_*.pkl per frame in the public format so that `nocs-studio eval OUT` scores them.",
     )
-    p.add_argument("data", metavar="DATA", help="dataset root, split or frame folder")
-    p.add_argument("--model", metavar="CKPT", help="model checkpoint (needed by nocs and icp-baseline)")
+    p.add_argument("data", metavar="DATA", help="dataset root, split, scene or frame folder, or an RGB-D folder")
+    p.add_argument("--model", metavar="CKPT", help="model checkpoint for nocs and icp-baseline (default: the shipped one)")
+    p.add_argument("--no-json", action="store_true", help="do not write OUT/detections/*.json (results pickles only)")
     p.add_argument("--out", metavar="DIR", required=True, help="folder for the results pickles")
     p.add_argument("--method", choices=("nocs", "icp-baseline", "oracle"), default="nocs",
                    help="nocs: network + NOCS fitter (default); icp-baseline: network masks + ICP of the depth to a "

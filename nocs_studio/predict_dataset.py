@@ -1,4 +1,4 @@
-"""``nocs-studio predict``: run a method over a NOCS dataset and write per-image results pickles.
+"""``nocs-studio predict``: run a method over the frames of a dataset or an RGB-D folder.
 
 Methods:
 
@@ -8,17 +8,20 @@ Methods:
 - ``oracle``: the GT masks and GT NOCS maps through the fitter: the fitter's ceiling, no network;
 - ``icp-baseline`` with ``gt_masks``: the ICP baseline on the GT masks (its ceiling, no network).
 
-Each frame gives ``OUT/results_<gt split>_<folder>_<frame>.pkl`` (the public naming) with the
-frame's ground truth from its GT pickle (the dataset's ``gts`` folder, found next to the data) so
-that ``nocs-studio eval OUT`` scores the run, and ``image_path`` = the frame's path prefix so that
-the viewer can match results to frames. Detections whose pose could not be fitted are left out
-(a results pickle needs a pose per prediction); the summary counts them.
+Every frame gives ``OUT/detections/<frame>.json`` (``io.detections_json``: class, score, 2D box,
+mask, pose, size and fit status of every detection, failed fits included). Frames with ground
+truth also give ``OUT/results_<gt split>_<folder>_<frame>.pkl`` (the public naming) with that
+ground truth, so that ``nocs-studio eval OUT`` scores the run, and ``image_path`` = the frame's
+path prefix so that the viewer can match results to frames. Ground truth is a NOCS dataset's GT
+pickles (the ``gts`` folder next to the data) or, for an RGB-D folder, the 2D boxes of its
+``boxes.json`` (``io.boxes_2d``). Detections whose pose could not be fitted are left out of the
+pickles (a results pickle needs a pose per prediction); the summary counts them.
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +29,6 @@ import numpy as np
 from .detection import Detection
 from .errors import DataError, NocsError
 from .frames import Frame
-from .geometry import Intrinsics
 from .io.gt_pickles import FrameGroundTruth, gt_pickle_name
 from .io.results import ImageResult, write_result
 
@@ -35,12 +37,24 @@ METHODS = ("nocs", "icp-baseline", "oracle")
 
 @dataclass(frozen=True)
 class PredictSummary:
-    """What a run wrote: frames, detections kept, detections dropped for a failed fit."""
+    """What a run wrote.
+
+    Attributes:
+        frames: frames run.
+        detections: detections with a pose (in the results pickles).
+        failed_fits: detections whose pose fit failed (in the JSON only, with the reason).
+        out_dir: the output folder.
+        pickles: results pickles written (frames with ground truth: a NOCS dataset's GT, or the
+            2D boxes of an RGB-D folder's ``boxes.json``).
+        json_dir: the folder of per-frame detection files (None with ``write_json=False``).
+    """
 
     frames: int
     detections: int
     failed_fits: int
     out_dir: Path
+    pickles: int = 0
+    json_dir: Path | None = None
 
 
 def _mask_box_yxyx(mask: np.ndarray) -> np.ndarray:
@@ -123,73 +137,181 @@ def predict_dataset(
     method: str = "nocs",
     checkpoint: str | os.PathLike | None = None,
     gts_dir: str | os.PathLike | None = None,
-    intrinsics: Intrinsics | None = None,
     limit: int | None = None,
     device: str = "auto",
     batch_size: int = 1,
     gt_masks: bool = False,
     seed: int = 0,
+    write_json: bool = True,
     progress: bool = True,
 ) -> PredictSummary:
-    """Run ``method`` over the frames of ``data`` and write one results pickle per frame.
+    """Run ``method`` over the frames of ``data``; write per-frame JSON and, where GT exists, results pickles.
+
+    ``OUT/detections/<frame>.json`` (``io.detections_json``) holds every detection of a frame,
+    failed fits included; ``OUT/results_*.pkl`` (the public format, with the frame's ground truth)
+    are written for frames with ground truth, so that ``nocs-studio eval OUT`` scores the run: every
+    frame of a NOCS dataset (GT from its ``gts`` folder, else the poses of its labels), and the
+    frames of an RGB-D folder that its ``boxes.json`` labels (``io.boxes_2d``: 2D boxes only, so
+    eval scores them in 2D).
 
     Args:
-        data: anything ``open_nocs_dataset`` opens (dataset root, split, frame folder).
-        out_dir: folder for the ``results_*.pkl`` files (created).
+        data: anything ``io.sources.open_source`` opens (the inputs of ``nocs-studio view``: a NOCS
+            dataset root, split, scene or frame folder, or an RGB-D folder).
+        out_dir: output folder (created).
         method: one of ``METHODS``.
-        checkpoint: the model file (``nocs`` and ``icp-baseline``).
-        gts_dir: GT pickles; default: the ``gts`` folder next to the data, if any.
-        intrinsics: the camera, instead of the CAMERA / REAL275 presets.
+        checkpoint: the model file (``nocs`` and ``icp-baseline``); default: the shipped checkpoint.
+        gts_dir: GT pickles; default: the ``gts`` folder next to the data, if any (NOCS layouts).
         limit: only the first ``limit`` frames.
         device: torch device for the network (``auto``: CUDA when available).
         batch_size: frames per network call (``nocs``; larger batches pay off on a GPU).
         gt_masks: ``icp-baseline`` on the GT masks instead of the network's (no checkpoint needed).
         seed: RANSAC / ICP seed (each frame starts from it).
+        write_json: write ``OUT/detections/``.
         progress: show a tqdm progress bar.
 
     Raises:
         NocsError: a bad argument; DataError: unreadable data or checkpoint.
     """
-    from .io.dataset import find_gts_dir, open_nocs_dataset
+    from .io.sources import NocsDatasetSource, open_source
 
     if method not in METHODS:
         raise NocsError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
     if limit is not None and limit < 1:
         raise NocsError(f"--limit must be at least 1, got {limit}")
-    if gt_masks and method != "icp-baseline":
-        raise NocsError("--gt-masks applies to --method icp-baseline only (the oracle always uses GT masks)")
-    if method != "oracle" and not gt_masks and checkpoint is None:
-        raise NocsError(f"--method {method} needs a model checkpoint (--model CKPT)")
-    data = Path(data)
-    if gts_dir is None:
-        gts_dir = find_gts_dir(data)
-    dataset = open_nocs_dataset(data, gts_dir=gts_dir, intrinsics=intrinsics)
     if batch_size < 1:
         raise NocsError(f"--batch-size must be at least 1, got {batch_size}")
+    if gt_masks and method != "icp-baseline":
+        raise NocsError("--gt-masks applies to --method icp-baseline only (the oracle always uses GT masks)")
+    needs_model = method != "oracle" and not gt_masks
+    if needs_model and checkpoint is None:
+        from .pipeline import SHIPPED_CHECKPOINT, default_checkpoint
+
+        checkpoint = default_checkpoint()
+        if checkpoint is None:
+            raise NocsError(f"no model checkpoint: the shipped one ({SHIPPED_CHECKPOINT}) is not installed; "
+                            "give one with --model CKPT")
+    source = open_source(Path(data), gts_dir=gts_dir)
+    frames = _NocsFrames(source) if isinstance(source, NocsDatasetSource) else _RgbdFrames(source)
+    if not needs_model and not frames.has_gt_labels:
+        raise DataError(source.root, f"--method {method}{' --gt-masks' if gt_masks else ''} needs GT masks and NOCS "
+                        "maps: this is an RGB-D folder without them")
     run = _frame_method(method, checkpoint, device=device, seed=seed, batch_size=batch_size, gt_masks=gt_masks)  # a bad checkpoint fails before any write
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise DataError(out, "exists and is not a folder")
-    count = len(dataset) if limit is None else min(limit, len(dataset))
+    json_dir = out / "detections" if write_json else None
+    count = len(source) if limit is None else min(limit, len(source))
     from tqdm import tqdm
 
-    kept = failed = 0
+    from .io.detections_json import frame_detections_json, write_frame_detections
+
+    kept = failed = pickles = 0
     with tqdm(total=count, desc=f"predict ({method})", unit="frame", disable=not progress) as bar:
         for start in range(0, count, batch_size):
             indices = range(start, min(start + batch_size, count))
-            frames = [dataset.load_frame(i) for i in indices]
-            sources = [dataset.records[i].files.color for i in indices]
-            for index, frame, detections in zip(indices, frames, run(frames, sources)):
-                record = dataset.records[index]
+            loaded = [source.load(i) for i in indices]
+            paths = [frames.color_path(i) for i in indices]
+            for index, frame, path, detections in zip(indices, loaded, paths, run(loaded, paths)):
                 n_posed = sum(d.pose is not None for d in detections)
                 kept, failed = kept + n_posed, failed + len(detections) - n_posed
-                result = detections_to_result(
-                    detections, frame_ground_truth(dataset, index, frame),
-                    image_id=index, image_path=(record.files.folder / record.files.prefix).as_posix(),
-                )
-                write_result(out / gt_pickle_name(record.gt_split, record.folder_name, record.files.prefix), result)
-            bar.update(len(frames))
-    return PredictSummary(frames=count, detections=kept, failed_fits=failed, out_dir=out)
+                name = frames.name(index)
+                if json_dir is not None:
+                    write_frame_detections(json_dir / f"{name}.json", frame_detections_json(
+                        detections, frame_id=source.frame_ids[index], image=path, intrinsics=frame.intrinsics,
+                        model=checkpoint if needs_model else None, method=method))
+                gt = frames.ground_truth(index, frame)
+                if gt is not None:
+                    result = detections_to_result(detections, gt, image_id=index, image_path=frames.image_path(index))
+                    if gt.pose_known is not None:
+                        result = replace(result, gt_pose_known=gt.pose_known)
+                    write_result(out / frames.pickle_name(index), result)
+                    pickles += 1
+            bar.update(len(loaded))
+    return PredictSummary(frames=count, detections=kept, failed_fits=failed, out_dir=out, pickles=pickles,
+                          json_dir=json_dir)
+
+
+class _NocsFrames:
+    """Names, GT and results naming of a NOCS dataset's frames (every frame has GT)."""
+
+    has_gt_labels = True
+
+    def __init__(self, source):
+        self.dataset = source.dataset
+
+    def color_path(self, index: int) -> Path:
+        return self.dataset.records[index].files.color
+
+    def name(self, index: int) -> str:
+        record = self.dataset.records[index]
+        return f"{record.folder_name}_{record.files.prefix}"
+
+    def image_path(self, index: int) -> str:
+        record = self.dataset.records[index]
+        return (record.files.folder / record.files.prefix).as_posix()
+
+    def pickle_name(self, index: int) -> str:
+        record = self.dataset.records[index]
+        return gt_pickle_name(record.gt_split, record.folder_name, record.files.prefix)
+
+    def ground_truth(self, index: int, frame: Frame) -> FrameGroundTruth:
+        return _Truth.of(frame_ground_truth(self.dataset, index, frame))
+
+
+class _RgbdFrames:
+    """The same for an RGB-D folder: GT only for the frames its ``boxes.json`` labels (2D boxes)."""
+
+    has_gt_labels = False
+
+    def __init__(self, source):
+        from .io.boxes_2d import BOXES_NAME, read_boxes_2d
+
+        self.source = source
+        labels_file = source.root / BOXES_NAME
+        self.labels = read_boxes_2d(labels_file) if labels_file.is_file() else {}
+        unknown = sorted(set(self.labels) - set(source.frame_ids))
+        if unknown:
+            raise DataError(labels_file, f"labels frames that the folder does not have: {', '.join(unknown[:5])}")
+
+    def color_path(self, index: int) -> Path:
+        return self.source.color_path(index)
+
+    def name(self, index: int) -> str:
+        return self.source.frame_ids[index]
+
+    def image_path(self, index: int) -> str:
+        return self.source.color_path(index).with_suffix("").as_posix()
+
+    def pickle_name(self, index: int) -> str:
+        return f"results_{self.source.root.name}_{self.source.frame_ids[index]}.pkl"
+
+    def ground_truth(self, index: int, frame: Frame):
+        labelled = self.labels.get(self.source.frame_ids[index])
+        if labelled is None:
+            return None
+        class_ids, boxes_xyxy = labelled
+        count = len(class_ids)
+        x1, y1, x2, y2 = (boxes_xyxy[:, k] for k in range(4))
+        boxes = np.stack([np.floor(y1), np.floor(x1), np.ceil(y2), np.ceil(x2)], axis=1).astype(np.int32)
+        return _Truth(class_ids=class_ids, rts=np.tile(np.eye(4), (count, 1, 1)), scales=np.ones((count, 3)),
+                      handle_visibility=np.ones(count, np.int64), bboxes=boxes.reshape(-1, 4),
+                      pose_known=np.zeros(count, np.int64))
+
+
+@dataclass(frozen=True)
+class _Truth:
+    """A frame's GT for its results pickle; ``pose_known`` 0 marks 2D-box-only objects."""
+
+    class_ids: np.ndarray
+    rts: np.ndarray
+    scales: np.ndarray
+    handle_visibility: np.ndarray
+    bboxes: np.ndarray
+    pose_known: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, gt: FrameGroundTruth) -> _Truth:
+        return cls(gt.class_ids, gt.rts, gt.scales, gt.handle_visibility, gt.bboxes)
 
 
 def gt_mask_icp_detections(frame: Frame, *, seed: int = 0, source: str | os.PathLike = "") -> list[Detection]:

@@ -33,7 +33,8 @@ def test_oracle_results_carry_the_gt_and_score_near_perfect(tiny_camera_dataset,
     assert "wrote 4 results pickles" in capsys.readouterr().err
     dataset, counts = _gt_objects(tiny_camera_dataset)
     results = load_results_dir(out)
-    assert [p.name for p in sorted(out.iterdir())] == [f"results_val_00000_{i:04d}.pkl" for i in range(4)]
+    assert [p.name for p in sorted(out.glob("*.pkl"))] == [f"results_val_00000_{i:04d}.pkl" for i in range(4)]
+    assert [p.name for p in sorted((out / "detections").iterdir())] == [f"00000_{i:04d}.json" for i in range(4)]
     for result, record, count in zip(results, dataset.records, counts):
         assert len(result.gt_class_ids) == count > 0
         assert result.image_path.endswith(record.frame_id.split("/", 1)[1])  # camera/val/00000/0000
@@ -58,8 +59,6 @@ def test_network_results_are_written_for_eval_with_limit(tiny_camera_dataset, ra
 
 
 def test_bad_inputs_are_one_line_errors(tiny_camera_dataset, tmp_path, capsys):
-    assert main(["predict", str(tiny_camera_dataset), "--out", str(tmp_path / "x")]) == 2
-    assert "needs a model checkpoint" in capsys.readouterr().err
     (tmp_path / "bad.pt").write_bytes(b"junk")
     assert main(["predict", str(tiny_camera_dataset), "--model", str(tmp_path / "bad.pt"), "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err

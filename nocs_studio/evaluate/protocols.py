@@ -6,7 +6,8 @@ stores IoUs in float32 as the public code does (it fills a float32 matrix), whic
 comparisons of IoUs that are equal to a threshold in float32. In every protocol:
 
 - images are taken in the given order (the loader sorts them by file name) and one with neither
-  ground truth nor predictions is skipped;
+  ground truth nor predictions is skipped, as is one whose ground truth has objects labelled with
+  a 2D box only (``ImageResult.gt_pose_known``: scored by ``detection_2d`` alone);
 - per image and class, predictions are ranked by ``np.argsort(scores)[::-1]``;
 - pose AP uses only the predictions and ground truths matched at IoU 0.1 (``use_matches_for_pose``),
   so its ground-truth count is the number of ground truths matched there, not all of them: this is
@@ -115,6 +116,8 @@ def evaluate(results: Sequence[ImageResult], *, protocol: str = "exact") -> Eval
     if protocol not in PROTOCOLS:
         raise ValueError(f"unknown evaluation protocol {protocol!r} (choose from {', '.join(PROTOCOLS)})")
     num_classes = len(OBJECT_CLASS_IDS)
+    boxes_only = sum(1 for r in results if not r.gt_poses_complete)
+    results = [r for r in results if r.gt_poses_complete]
     groups = list(_class_groups(results))
     num_images = sum(1 for r in results if len(r.gt_class_ids) or len(r.pred_class_ids))
     iou_flat, degrees_flat, shifts_flat = _all_pairs(groups, protocol)
@@ -167,6 +170,7 @@ def evaluate(results: Sequence[ImageResult], *, protocol: str = "exact") -> Eval
         num_pred=num_pred,
         num_gt_pose=num_gt_pose,
         num_images=num_images,
+        images_without_poses=boxes_only,
     )
 
 

@@ -37,6 +37,7 @@ class EvalReport:
         num_pred: (6,) predictions per class.
         num_gt_pose: (6,) ground truths matched at IoU 0.1: the pose AP's ground-truth count.
         num_images: images evaluated (those with ground truth or predictions).
+        images_without_poses: images left out because some GT object has a 2D box only.
         iou_thresholds: (101,) 0..1.
         degree_thresholds: (62,) 0..60 and 360.
         shift_thresholds_cm: (32,) 0..15 step 0.5 and 100.
@@ -50,6 +51,7 @@ class EvalReport:
     num_pred: np.ndarray
     num_gt_pose: np.ndarray
     num_images: int
+    images_without_poses: int = 0
     iou_thresholds: np.ndarray = field(default_factory=lambda: _frozen(IOU_THRESHOLDS))
     degree_thresholds: np.ndarray = field(default_factory=lambda: _frozen(DEGREE_THRESHOLDS))
     shift_thresholds_cm: np.ndarray = field(default_factory=lambda: _frozen(SHIFT_THRESHOLDS_CM))
@@ -114,6 +116,7 @@ class EvalReport:
         return {
             "protocol": self.protocol,
             "num_images": int(self.num_images),
+            "images_without_poses": int(self.images_without_poses),
             "metrics": list(METRIC_KEYS),
             "mean": metrics["mean"],
             "mean_over": [n for n, p in zip(self.class_names, self.present) if p],
@@ -134,6 +137,8 @@ class EvalReport:
             lines.append(f"{name:<8}{int(self.num_gt[i]):>6}{int(self.num_pred[i]):>7}" + cells(metrics[name]))
         lines.append(f"{'mean':<8}{int(self.num_gt.sum()):>6}{int(self.num_pred.sum()):>7}" + cells(metrics["mean"]))
         absent = [n for n, p in zip(self.class_names, self.present) if not p]
+        if self.images_without_poses:
+            lines.append(f"{self.images_without_poses} images with 2D-box-only ground truth left out (see the 2D table)")
         if absent:
             lines.append(
                 f"- = no ground truth ({', '.join(absent)}); mean over the {int(self.present.sum())} "

@@ -35,6 +35,10 @@ class ImageResult:
         pred_scores: (P,) float.
         pred_rts: (P, 4, 4) float, last row [0, 0, 0, 1].
         pred_scales: (P, 3) float NOCS extents.
+        gt_pose_known: (G,) int, 0 for a GT object labelled with a 2D box only (its ``gt_RTs`` /
+            ``gt_scales`` rows are placeholders); None: every pose known. Our extension (field
+            ``gt_pose_known``, written only when some pose is unknown): the 3D evaluation leaves
+            such images out, the 2D one scores them.
     """
 
     source: str
@@ -50,6 +54,12 @@ class ImageResult:
     pred_scores: np.ndarray
     pred_rts: np.ndarray
     pred_scales: np.ndarray
+    gt_pose_known: np.ndarray | None = None
+
+    @property
+    def gt_poses_complete(self) -> bool:
+        """Whether every GT object has a pose (so the image can be scored in 3D)."""
+        return self.gt_pose_known is None or bool(np.all(np.asarray(self.gt_pose_known) != 0))
 
 
 _REQUIRED_FIELDS = ("gt_class_ids", "gt_RTs", "gt_scales", "pred_class_ids", "pred_bboxes",
@@ -91,6 +101,7 @@ def result_from_dict(data: object, *, source: str | os.PathLike = "") -> ImageRe
         pred_scores=fields.float_vector("pred_scores", n_pred),
         pred_rts=fields.poses("pred_RTs", n_pred),
         pred_scales=fields.scales("pred_scales", n_pred),
+        gt_pose_known=fields.int_vector("gt_pose_known", n_gt) if fields.has("gt_pose_known") else None,
     )
 
 
@@ -146,6 +157,8 @@ def result_to_dict(result: ImageResult) -> dict:
         "pred_RTs": exact_last_row(result.pred_rts, name="pred_RTs"),
         "pred_scales": np.asarray(result.pred_scales, dtype=np.float64).reshape(-1, 3),
     }
+    if not result.gt_poses_complete:
+        data["gt_pose_known"] = np.asarray(result.gt_pose_known).reshape(-1).astype(np.int32)
     try:  # the reader's checks, so that we never write a file we would refuse to read
         result_from_dict(data, source=result.source or "<result>")
     except DataError as exc:

@@ -129,6 +129,10 @@ class RgbdFolderSource:
     def __len__(self) -> int:
         return len(self._pairs)
 
+    def color_path(self, index: int) -> Path:
+        """The colour image of frame ``index``."""
+        return self._pairs[index][1]
+
     def load(self, index: int) -> Frame:
         """Read frame ``index``.
 
