@@ -19,6 +19,8 @@ import time
 
 import numpy as np
 
+from benchmarks import goal
+
 GOAL = {"frames_per_s": 30.0}
 
 
@@ -80,7 +82,7 @@ def run(*, quick: bool) -> dict:
         "baseline": {"frames_per_s": round(baseline, 1), "ms_per_frame": round(1000 / baseline, 1),
                      "what": "nocs_studio.synth.render.render per frame (scene rebuilt in the camera frame, colour shaded)"},
         "ratio": round(figure / baseline, 1),
-        "goal": GOAL,
+        "goals": [goal("label rendering at 640x480, 5 objects", figure, at_least=GOAL["frames_per_s"], unit="frames/s")],
         "frames": frames,
         "baseline_frames": baseline_frames,
         "image": f"{intrinsics.width}x{intrinsics.height}",

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks import median_seconds
+from benchmarks import goal, median_seconds
 from benchmarks.nocs2019_loop import evaluate_loop
 from benchmarks.synthetic_results import synthetic_results
 from nocs_studio.evaluate import PROTOCOLS, evaluate
@@ -58,8 +58,7 @@ def run(*, quick: bool) -> dict:
         },
         "ratio": round(figure / baseline, 4),
         "speedup": round(baseline / figure, 1),
-        "goal": GOAL,
-        "meets_goal": bool(figure <= GOAL["seconds_40_images"]),
+        "goals": [goal("evaluate, 40 images, exact protocol", figure, at_most=GOAL["seconds_40_images"], unit="s")],
         "seconds_40_images": seconds_40,
         "seconds_400_images": seconds_400,
         "nocs2019_vs_loop_max_abs_ap_difference": max_diff,

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from benchmarks import median_seconds
+from benchmarks import goal, median_seconds
 from nocs_studio.geometry.similarity import SimilarityFit, fit_similarity, umeyama, umeyama_batch
 from nocs_studio.geometry.similarity_nocs2019 import fit_similarity_nocs2019
 from nocs_studio.geometry.transforms import random_rotation, rotation_angle_deg
@@ -180,8 +180,8 @@ def run(*, quick: bool) -> dict:
         },
         "baseline": {"ms": round(baseline, 4), "what": "one plain umeyama() on the same 2000 points"},
         "ratio": round(figure / baseline, 2),
-        "goal": GOAL,
-        "meets_goal": bool(figure <= GOAL["ms"] and figure / baseline <= GOAL["ratio"]),
+        "goals": [goal("fit_similarity per object (30% wrong NOCS)", figure, at_most=GOAL["ms"], unit="ms"),
+                  goal("fit_similarity / one plain umeyama", figure / baseline, at_most=GOAL["ratio"], unit="x")],
         "ms_per_object": {k: round(v, 4) for k, v in ms.items()},
         "hypotheses_median": hypotheses,
         "context_row_major_umeyama_ms": round(row_major_ms, 4),

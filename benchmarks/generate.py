@@ -22,6 +22,7 @@ import resource
 import tempfile
 from pathlib import Path
 
+from benchmarks import goal
 from nocs_studio.io.meta import read_meta
 from nocs_studio.synth.generate import generate_dataset, worker_start_method, worker_threads
 
@@ -85,8 +86,7 @@ def run(*, quick: bool) -> dict:
         "figure": {"images_per_second": round(two, 3), "what": f"generate {frames} frames 640x480, 2 workers (median of {repeats} runs)"},
         "baseline": {"images_per_second": round(one, 3), "what": f"the same {frames} frames, 1 worker"},
         "ratio": round(two / one, 3),
-        "goal": GOAL,
-        "meets_goal": bool(two >= GOAL["images_per_second_2_workers"]),
+        "goals": [goal("images per second with 2 workers", two, at_least=GOAL["images_per_second_2_workers"])],
         "runs_images_per_second_2_workers": [round(r[0], 3) for r in twos],
         "frames": frames,
         "image_size": [640, 480],

@@ -20,6 +20,8 @@ import sys
 import tempfile
 import time
 
+from benchmarks import goal
+
 GOAL = {"frames_per_s": 5.0}
 
 
@@ -121,8 +123,7 @@ def run(*, quick: bool) -> dict:
         "baseline": {"frames_per_s": round(1 / network, 2), "ms_per_frame": round(1000 * network, 1),
                      "what": "the same network alone on the same frame"},
         "ratio": round(e2e / network, 3),
-        "goal": GOAL,
-        "meets_goal": bool(1 / e2e >= GOAL["frames_per_s"]),
+        "goals": [goal("cpu preset end to end at 640x480", 1 / e2e, at_least=GOAL["frames_per_s"], unit="frames/s")],
         "weights": weights,
         "ms_per_frame_by_threads": {str(t): {"end_to_end": round(1000 * a, 1), "network": round(1000 * b, 1)}
                                     for t, (a, b) in by_threads.items()},

@@ -26,6 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks import goal
 from nocs_studio.geometry import REAL275_INTRINSICS
 
 GOAL = {"ms": 150.0}
@@ -112,13 +113,13 @@ def run(*, quick: bool) -> dict:
         "figure": {"cached_frame_change_ms": round(figure, 2)},
         "baseline": {"uncached_frame_change_ms": round(baseline, 2)},
         "ratio": round(baseline / figure, 2),
-        "goal": {"cached_frame_change_ms_max": GOAL["ms"]},
-        "meets_goal": figure <= GOAL["ms"],
+        "goals": [goal("cached frame change", figure, at_most=GOAL["ms"], unit="ms"),
+                  goal("cached frame change with model detections", model["model_cached_frame_change_ms"],
+                       at_most=GOAL["ms"], unit="ms")],
         "first_frame_s": round(first_frame_s, 3),
         "frames": frames,
         "image": "640x480",
         "points_per_frame": points,
         "cached_max_ms": round(1000.0 * max(cached), 2),
         **model,
-        "model_meets_goal": model["model_cached_frame_change_ms"] <= GOAL["ms"],
     }

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import textwrap
 from collections.abc import Sequence
 
 from . import __version__
@@ -245,9 +246,12 @@ def _cmd_annotate(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from benchmarks import run_benchmark
 
+    from benchmarks import goals_summary
+
     result = run_benchmark(args.name, quick=args.quick)
     text = json.dumps(result, indent=2)
     print(text)
+    print(goals_summary(result), file=sys.stderr)
     if args.json:
         from .io.atomic import atomic_write_text
 
@@ -466,13 +470,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", metavar="CKPT", help="with --serve: checkpoint for 'Propose from model' and retraining")
     p.set_defaults(func=_cmd_annotate)
 
+    from benchmarks import BENCHMARKS, describe  # names and docstrings: nothing heavy is imported
+
+    listing = "\n".join(f"  {name:<9} {describe(name)}" for name in BENCHMARKS)
     p = sub.add_parser(
         "bench",
-        help="run a benchmark and print JSON (figure, baseline in the same run, ratio, machine)",
+        help="run a benchmark and print JSON (figure, baseline in the same run, ratio, goals met, machine)",
+        description=textwrap.fill("Run one benchmark and print its JSON: the figure, the baseline measured in the same "
+                                  "run, their ratio, each goal with its value and whether it is met (also summarised "
+                                  "on stderr), the machine and the library versions.", 100),
+        epilog=f"benchmarks:\n{listing}",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    from benchmarks import BENCHMARKS  # a tuple of names: importing it loads nothing heavy
-
-    p.add_argument("name", metavar="NAME", choices=BENCHMARKS, help=f"one of: {', '.join(BENCHMARKS)}")
+    p.add_argument("name", metavar="NAME", choices=BENCHMARKS, help=f"one of: {', '.join(BENCHMARKS)} (see below)")
     p.add_argument("--quick", action="store_true", help="fewer repetitions (for a smoke run)")
     p.add_argument("--json", metavar="FILE", help="also write the JSON to FILE")
     p.set_defaults(func=_cmd_bench)
