@@ -99,8 +99,9 @@ run_pip() {   # run_pip WHAT ARGS...: pip install ARGS, its output on the termin
   [ "$rc" = 0 ] || fail "pip could not install $what (exit $rc; the lines above are the end of its output; full log: $log)"
 }
 
-"$PYTHON" -c 'import sys; sys.exit(sys.version_info < (3, 10))' 2>/dev/null ||
-  { echo "setup: Python >= 3.10 is needed ($PYTHON is $("$PYTHON" -V 2>&1 || echo missing))" >&2; exit 1; }
+command -v "$PYTHON" >/dev/null || { echo "setup: $PYTHON not found: install Python >= 3.10 (or set PYTHON)" >&2; exit 1; }
+"$PYTHON" -c 'import sys; sys.exit(sys.version_info < (3, 10))' ||
+  { echo "setup: Python >= 3.10 is needed ($PYTHON is $("$PYTHON" -V 2>&1))" >&2; exit 1; }
 
 # Nothing changed since the last finished install: check and stop. A test install also serves a plain one.
 if [ -x .venv/bin/python ] && [ -f "$stamp" ]; then
