@@ -13,7 +13,7 @@
 # pip runs only when that hash changed or a quick import check fails. Without root (and without
 # sudo), the system library that open3d needs (libusb-1.0-0) is unpacked into .venv/sysroot and
 # preloaded by the venv's Python. pip's output is shown and also kept in .venv/pip-install.log.
-set -euo pipefail
+set -Eeuo pipefail
 cd "$(dirname "$0")/.."
 
 want_test=0
@@ -30,6 +30,9 @@ stamp=.venv/.nocs-setup-stamp
 log=.venv/pip-install.log
 total=$((5 + want_test))
 step_no=0
+
+# Anything that fails without its own message still says where, in one line.
+trap 'echo "setup: step $step_no/$total failed (line $LINENO: $BASH_COMMAND)" >&2' ERR
 
 step() {   # step TEXT: announce the next numbered step
   step_no=$((step_no + 1))
@@ -142,7 +145,7 @@ else
   dpkg-deb -x "$tmp"/libusb-1.0-0_*.deb .venv/sysroot
   rm -rf "$tmp"
 fi
-lib=$(find "$PWD/.venv/sysroot" -name 'libusb-1.0.so.0' 2>/dev/null | head -n 1)
+lib=$(find "$PWD/.venv/sysroot" -name 'libusb-1.0.so.0' 2>/dev/null | head -n 1 || true)
 if [ -n "$lib" ]; then
   site=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
   echo "import ctypes; ctypes.CDLL('$lib', mode=ctypes.RTLD_GLOBAL)" >"$site/nocs_studio_libusb.pth"
