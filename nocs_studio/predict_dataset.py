@@ -217,7 +217,7 @@ def predict_dataset(
                 name = frames.name(index)
                 if json_dir is not None:
                     write_frame_detections(json_dir / f"{name}.json", frame_detections_json(
-                        detections, frame_id=source.frame_ids[index], image=path, intrinsics=frame.intrinsics,
+                        detections, frame_id=source.frame_ids[index], image=os.path.abspath(path), intrinsics=frame.intrinsics,
                         model=checkpoint if needs_model else None, method=method))
                 gt = frames.ground_truth(index, frame)
                 if gt is not None:
