@@ -30,13 +30,19 @@ stamp=.venv/.nocs-setup-stamp
 log=.venv/pip-install.log
 total=$((5 + want_test))
 step_no=0
+started=$(date +%s%N)
+
+elapsed() {   # elapsed: seconds since the start, to a tenth
+  local ns=$(( $(date +%s%N) - started ))
+  printf '%d.%d s' $((ns / 1000000000)) $((ns / 100000000 % 10))
+}
 
 # Anything that fails without its own message still says where, in one line.
 trap 'echo "setup: step $step_no/$total failed (line $LINENO: $BASH_COMMAND)" >&2' ERR
 
 step() {   # step TEXT: announce the next numbered step
   step_no=$((step_no + 1))
-  echo "setup [$step_no/$total] $*" >&2
+  echo "setup [$step_no/$total] $* (at $(elapsed))" >&2
 }
 
 fail() {   # fail TEXT: the one line that says what went wrong, then exit 1
@@ -112,7 +118,7 @@ if [ -x .venv/bin/python ] && [ -f "$stamp" ]; then
   if { [ "$have" = "$(stamp_of test)" ] || { [ "$want_test" = 0 ] && [ "$have" = "$(stamp_of base)" ]; }; } &&
      quick_check; then
     [ "$want_test" = 1 ] && { command -v chromium >/dev/null || command -v chromium-browser >/dev/null || browser_for_tests; }
-    echo "setup: .venv is up to date (checked in ${SECONDS} s; rm $stamp to force a full install)" >&2
+    echo "setup: .venv is up to date (checked in $(elapsed); rm $stamp to force a full install)" >&2
     exit 0
   fi
 fi
@@ -184,4 +190,4 @@ step "import check"
   fail "the install did not import (see the end of $log)"
 quick_check || fail "the installed versions are not the ones asked for (see $log)"
 stamp_of "$([ "$want_test" = 1 ] && echo test || echo base)" >"$stamp"
-echo "setup: ready (.venv, $(du -sh .venv 2>/dev/null | cut -f1), ${SECONDS} s)" >&2
+echo "setup: ready (.venv, $(du -sh .venv 2>/dev/null | cut -f1), $(elapsed))" >&2

@@ -102,6 +102,7 @@ def test_a_box_without_room_for_a_handle_stretches_the_mug_whole():
     np.testing.assert_allclose(np.ptp(template.metric_vertices(), axis=0), [0.08, 0.09, 0.09], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_template_refinement_finds_a_mugs_handle_reach(scene):
     _, rec, truths = scene
     mug = next(t for t in truths if t.class_id == MUG)

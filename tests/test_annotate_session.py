@@ -25,6 +25,7 @@ def truth(tiny_sequence):
     return sequence, mug, _interior_pixel(inst.mask)
 
 
+@pytest.mark.slow
 def test_click_refine_export_through_the_command_and_reopen(tmp_path, tiny_sequence, truth, capsys):
     sequence, mug, (u, v) = truth
     folder = tiny_sequence / "real" / "test" / "scene_1"
@@ -48,6 +49,7 @@ def test_click_refine_export_through_the_command_and_reopen(tmp_path, tiny_seque
         np.testing.assert_allclose(session.reconstruction.camera_to_world, sequence.camera_to_world, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_a_mesh_in_wrong_units_is_one_clear_error_and_the_project_keeps_its_objects(tmp_path, tiny_sequence, truth,
                                                                                     capsys):
     _, mug, (u, v) = truth

@@ -118,6 +118,7 @@ def test_same_seed_same_bytes_and_shards_do_not_collide(generated, tmp_path):
     assert _digests(tmp_path / "shards") == _digests(tmp_path / "single")
 
 
+@pytest.mark.slow
 def test_forked_workers_get_their_threads_and_give_the_same_bytes(generated, tmp_path):
     """A fresh process (no OpenCV, open3d or torch loaded) forks its workers: each gets its share
     of the threads (BLAS included, loaded by the parent) and they write what one process writes."""
@@ -279,6 +280,7 @@ def _thread_share(expected: int) -> tuple[int, int]:
     return int(ok), int(not ok)
 
 
+@pytest.mark.slow
 def test_each_worker_gets_its_share_of_the_threads(monkeypatch):
     import os
 

@@ -142,6 +142,7 @@ def _weights(path: Path) -> dict:
     return torch.load(path, weights_only=True)["state_dict"]
 
 
+@pytest.mark.slow
 def test_resume_continues_exactly(tiny_camera_dataset, tmp_path, one_thread):
     config = _write_config(tmp_path / "c.json")
     common = ["train", "--config", str(config), "--camera", str(tiny_camera_dataset), "--threads", "1"]
@@ -163,6 +164,7 @@ def test_resume_continues_exactly(tiny_camera_dataset, tmp_path, one_thread):
     assert [e["loss"] for e in log if "loss" in e] == [e["loss"] for e in straight_log if "loss" in e]
 
 
+@pytest.mark.slow
 def test_training_mixes_a_masks_only_source_and_logs_validation_map(tiny_camera_dataset, tmp_path, one_thread):
     config = _write_config(tmp_path / "c.json", stages=[{"layers": "all", "lr": 0.01, "steps": 2}], val_every=1, val_frames=2)
     # a masks-only (COCO-style) source joins the batches: they train without the NOCS loss

@@ -108,6 +108,7 @@ def _add_scanned_mug(app, truth, offset=(0.0, 0.0, 0.0)):
     return oid
 
 
+@pytest.mark.slow
 def test_a_click_in_3d_adds_the_object_under_it(app, truth):
     _, mug, (u, v), _ = truth
     app.show_frame(mug.best_frame)
