@@ -203,6 +203,14 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     return 0
 
 
+RUN_DEFINING_TRAIN_OPTIONS = (("--preset", "preset"), ("--config", "config"), ("--camera", "camera"), ("--real", "real"),
+                              ("--coco", "coco"), ("--val", "val"), ("--val-every", "val_every"),
+                              ("--val-frames", "val_frames"), ("--batch-size", "batch_size"), ("--seed", "seed"),
+                              ("--init-weights", "init_weights"))
+"""``train`` options that decide the run: with ``--resume`` they must agree with the checkpoint's config
+(``--until``, ``--device``, ``--threads``, ``--workers`` and the checkpoint and log intervals may change)."""
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     import os
 
@@ -217,10 +225,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
                  "init_weights"):
         if getattr(args, name) is not None:
             changes[name] = getattr(args, name)
-    try:
-        config = train_config(args.preset, file=args.config, **changes)
-    except ValueError as exc:
-        raise NocsError(str(exc)) from None
+    # On --resume the checkpoint's config continues; options given are checked against it there.
+    given = [name for _, name in RUN_DEFINING_TRAIN_OPTIONS if getattr(args, name) not in (None, [])]
+    config = None
+    if not args.resume or given:
+        try:
+            config = train_config(args.preset or "cpu", file=args.config, **changes)
+        except ValueError as exc:
+            raise NocsError(str(exc)) from None
     threads = args.threads
     if threads is None:  # all cores, shared by the processes torchrun starts on this machine
         threads = max(1, (os.cpu_count() or 1) // int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
@@ -421,7 +433,7 @@ def build_parser() -> argparse.ArgumentParser:
         "atomic checkpoints, exact --resume. Multi-GPU / multi-node: start it with torchrun.",
     )
     p.add_argument("--out", metavar="DIR", required=True, help="run folder: checkpoint.pt, model.pt, train_log.jsonl")
-    p.add_argument("--preset", choices=("cpu", "paper"), default="cpu", help="model preset and its schedule (default cpu)")
+    p.add_argument("--preset", choices=("cpu", "paper"), help="model preset and its schedule (default cpu)")
     p.add_argument("--config", metavar="FILE", help="JSON or TOML file of training settings (over the preset)")
     p.add_argument("--camera", action="append", metavar="PATH", help="CAMERA-style data (repeatable)")
     p.add_argument("--real", action="append", metavar="PATH", help="REAL data (repeatable)")
@@ -447,16 +459,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "annotate",
         help="annotate a sequence: reconstruct, add objects by clicks, export labels (--serve: in the browser)",
-        description="Open an RGB-D sequence (REAL275 layout) and its annotation project: reconstruct it once "
-        "(the project keeps the trajectory), optionally add an object from a click (box, then ICP of its scan "
-        "or the class template), print the project state as JSON, and optionally export the labels in the "
-        "REAL275 layout (masks and NOCS maps rendered for every frame).",
+        description="Open an RGB-D sequence (a REAL275 frame folder, or an RGB-D folder: color/ + depth/ + "
+        "intrinsics.json, camera tracked unless it has poses.txt) or one frame of it (--frame) and its annotation "
+        "project: reconstruct it once (the project keeps the trajectory), optionally add an object from a click "
+        "(box, then ICP of its scan or the class template), print the project state as JSON, and optionally "
+        "export the labels in the REAL275 layout (masks and NOCS maps rendered for every frame).",
     )
-    p.add_argument("sequence", metavar="SEQ", help="a frame folder, e.g. real/test/scene_1")
+    p.add_argument("sequence", metavar="SEQ", help="a frame folder (real/test/scene_1) or an RGB-D folder")
+    p.add_argument("--frame", metavar="NAME",
+                   help="label only this frame (its name, e.g. 000003, or index) as its own scene: world = its "
+                   "camera, no tracking; project default SEQ_annotation/frame_NAME")
     p.add_argument("--project", metavar="DIR", help="project folder (default: SEQ_annotation beside SEQ)")
     p.add_argument("--track", action="store_true", help="track the camera even if the sequence has poses")
     p.add_argument("--click", nargs=4, metavar=("FRAME", "U", "V", "CLASS"),
-                   help="add the object under pixel (U, V) of frame index FRAME; CLASS: a name or id")
+                   help="add the object under pixel (U, V) of frame FRAME (an index or a frame name); "
+                   "CLASS: a name or id")
     p.add_argument("--mesh", metavar="FILE", help="with --click: the object's scan (metres; mm / cm are detected)")
     p.add_argument("--name", default="", help="with --click: the instance name")
     p.add_argument("--review", action="store_true",
@@ -489,6 +506,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _os_error_text(exc: OSError) -> str:
+    """``PATH: problem`` of an ``OSError`` (both paths of a failed rename)."""
+    problem = exc.strerror or str(exc) or type(exc).__name__
+    paths = [p for p in (exc.filename, exc.filename2) if p is not None]
+    if not paths:
+        return problem
+    return f"{' -> '.join(str(p) for p in paths)}: {problem}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -501,6 +527,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.debug:
             raise
         print(f"nocs-studio {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a path that cannot be read or written: name it, in one line
+        if args.debug:
+            raise
+        print(f"nocs-studio {args.command}: error: {_os_error_text(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

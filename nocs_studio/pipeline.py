@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .detection import Detection, FitReport
+from .errors import NocsError
 from .geometry import FitError, Intrinsics, backproject, fit_similarity
 from .runtime import one_blas_thread
 
@@ -130,12 +131,29 @@ def _lift_window(depth_m: np.ndarray, intrinsics: Intrinsics, mask: np.ndarray, 
 
 
 def resolve_device(device: str = "auto"):
-    """``"auto"`` -> CUDA when available, else CPU; any other torch device string as given."""
+    """``"auto"`` -> CUDA when available, else CPU; any other torch device string, checked to exist here.
+
+    Raises:
+        NocsError: not a device name, or a device this machine does not have (one line saying which).
+    """
     import torch
 
     if device == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
+    try:
+        resolved = torch.device(device)
+    except (RuntimeError, TypeError, ValueError):
+        raise NocsError(f"unknown torch device {device!r} (use auto, cpu, cuda or cuda:N)") from None
+    if resolved.type == "cuda":
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if count == 0:
+            raise NocsError(f"device {device!r}: CUDA is not available on this machine (use --device cpu or auto)")
+        if resolved.index is not None and resolved.index >= count:
+            raise NocsError(f"device {device!r} does not exist: this machine has {count} CUDA device(s) "
+                            f"(cuda:0..cuda:{count - 1})")
+    elif resolved.type not in ("cpu", "mps", "xpu"):
+        raise NocsError(f"device {device!r}: only cpu and cuda devices are supported")
+    return resolved
 
 
 class Predictor:

@@ -21,6 +21,7 @@ pickles (a results pickle needs a pose per prediction); the summary counts them.
 from __future__ import annotations
 
 import os
+import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -191,6 +192,9 @@ def predict_dataset(
             raise NocsError(f"no model checkpoint: the shipped one ({SHIPPED_CHECKPOINT}) is not installed; "
                             "give one with --model CKPT")
     source = open_source(Path(data), gts_dir=gts_dir)
+    note = getattr(source, "skipped_frames_note", lambda: None)()
+    if note and progress:
+        print(note, file=sys.stderr)
     frames = _NocsFrames(source) if isinstance(source, NocsDatasetSource) else _RgbdFrames(source)
     if not needs_model and not frames.has_gt_labels:
         raise DataError(source.root, f"--method {method}{' --gt-masks' if gt_masks else ''} needs GT masks and NOCS "

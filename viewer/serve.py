@@ -7,9 +7,9 @@ import threading
 from pathlib import Path
 
 from nocs_studio.errors import DataError, NocsError
+from nocs_studio.io.sources import open_source
 
 from .predictions import ResultsPredictions
-from nocs_studio.io.sources import open_source
 
 
 def run_viewer(
@@ -46,6 +46,9 @@ def run_viewer(
     if model is not None and not Path(model).is_file():
         raise DataError(model, "checkpoint not found" if not Path(model).exists() else "is not a file")
     source = open_source(path, gts_dir=gts_dir)
+    note = getattr(source, "skipped_frames_note", lambda: None)()
+    if note:
+        print(note, file=sys.stderr)
     if model_note is not None:
         print(model_note, file=sys.stderr)
     predictions = ResultsPredictions(results_dir, source.frame_ids) if results_dir is not None else None

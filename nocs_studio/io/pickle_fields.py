@@ -16,6 +16,13 @@ from ..categories import CLASS_NAMES
 from ..errors import DataError
 
 _POSE_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+MAX_EXTENT = 100.0
+"""Largest NOCS extent accepted (the GT's box has diagonal 1; a fit's extents stay near that)."""
+MIN_POSE_SCALE_M = 1e-6
+MAX_POSE_SCALE_M = 1e3
+"""Pose scales (the box diagonal in metres) outside these are no tabletop object but a broken file."""
+MAX_TRANSLATION_M = 1e4
+"""An object farther than this from the camera is a broken file (values near 1e300 overflow the IoU)."""
 
 
 class PickleFields:
@@ -102,8 +109,13 @@ class PickleFields:
         return self._integral(name, self._shaped(name, self._array(name), (4,), count))
 
     def scales(self, name: str, count: int) -> np.ndarray:
-        """(count, 3) finite NOCS extents."""
-        return self._finite(name, self._shaped(name, self._array(name), (3,), count))
+        """(count, 3) finite NOCS extents, each in (0, ``MAX_EXTENT``]."""
+        scales = self._finite(name, self._shaped(name, self._array(name), (3,), count))
+        bad = np.nonzero(np.any((scales <= 0) | (scales > MAX_EXTENT), axis=1))[0]
+        if bad.size:
+            values = ", ".join(f"{v:g}" for v in scales[bad[0]])
+            raise self.error(name, f"entry {bad[0]} is [{values}]: NOCS extents must be positive and at most {MAX_EXTENT:g}")
+        return scales
 
     def poses(self, name: str, count: int) -> np.ndarray:
         """(count, 4, 4) finite poses whose last row is exactly [0, 0, 0, 1]."""
@@ -118,6 +130,15 @@ class PickleFields:
         if bad.size:
             raise self.error(name, f"pose {bad[0]} has a rotation block with determinant {det[bad[0]]:.3g} "
                              "(expected s * R with s > 0)")
+        scale = np.cbrt(det)
+        bad = np.nonzero((scale < MIN_POSE_SCALE_M) | (scale > MAX_POSE_SCALE_M))[0]
+        if bad.size:
+            raise self.error(name, f"pose {bad[0]} has scale {scale[bad[0]]:.3g} m (expected an object of "
+                             f"{MIN_POSE_SCALE_M:g} to {MAX_POSE_SCALE_M:g} m)")
+        far = np.linalg.norm(rts[:, :3, 3], axis=1) if len(rts) else np.zeros(0)
+        bad = np.nonzero(far > MAX_TRANSLATION_M)[0]
+        if bad.size:
+            raise self.error(name, f"pose {bad[0]} is {far[bad[0]]:.3g} m from the camera (at most {MAX_TRANSLATION_M:g})")
         return rts
 
     def text(self, name: str, default: str) -> str:

@@ -8,7 +8,9 @@ Accepted layouts (frames are paired by name and sorted naturally, ``2`` before `
 Depth is a uint16 PNG in millimetres (0 = no depth). The camera comes from ``intrinsics.json``
 (``{"fx": .., "fy": .., "cx": .., "cy": ..}``, or ``{"K": [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]}``)
 or ``intrinsics.txt`` (four numbers ``fx fy cx cy`` or the nine of the 3x3 matrix); the image
-size is the colour image's. Optional ``poses.txt``: one camera-to-world 4x4 per frame, 16
+size is the colour image's. A name with only one of the two images is left out
+(``skipped_frames_note`` says which, so that ``view`` and ``predict`` can tell the user).
+Optional ``poses.txt``: one camera-to-world 4x4 per frame, 16
 numbers per line (row-major) or 4 lines of 4 numbers per frame.
 """
 
@@ -35,21 +37,23 @@ def _natural_key(name: str) -> tuple:
     return tuple(int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name))
 
 
-def _pairs(root: Path) -> list[tuple[str, Path, Path]]:
-    """(name, colour file, depth file) of every frame with both images, naturally sorted."""
-    pairs = []
+_DEPTH_SUFFIX = re.compile(r"^(.+)_depth\.png$", re.IGNORECASE)
+
+
+def _pairs(root: Path) -> tuple[list[tuple[str, Path, Path]], list[str], list[str]]:
+    """(name, colour file, depth file) of every frame with both images, naturally sorted; and the
+    names that have only a colour image, and only a depth image."""
     if (root / "color").is_dir() and (root / "depth").is_dir():
+        colors = {m.group(1): p for p in (root / "color").iterdir() if (m := _IMAGE.match(p.name))}
         depths = {m.group(1): p for p in (root / "depth").iterdir() if (m := _IMAGE.match(p.name))}
-        for path in (root / "color").iterdir():
-            match = _IMAGE.match(path.name)
-            if match and match.group(1) in depths:
-                pairs.append((match.group(1), path, depths[match.group(1)]))
     else:
-        for path in root.iterdir():
-            match = _COLOR_SUFFIX.match(path.name)
-            if match and (root / f"{match.group(1)}_depth.png").is_file():
-                pairs.append((match.group(1), path, root / f"{match.group(1)}_depth.png"))
-    return sorted(pairs, key=lambda pair: _natural_key(pair[0]))
+        colors = {m.group(1): p for p in root.iterdir() if (m := _COLOR_SUFFIX.match(p.name))}
+        depths = {m.group(1): p for p in root.iterdir() if (m := _DEPTH_SUFFIX.match(p.name))}
+    pairs = sorted(((name, colors[name], depths[name]) for name in colors.keys() & depths.keys()),
+                   key=lambda pair: _natural_key(pair[0]))
+    only_color = sorted(colors.keys() - depths.keys(), key=_natural_key)
+    only_depth = sorted(depths.keys() - colors.keys(), key=_natural_key)
+    return pairs, only_color, only_depth
 
 
 def looks_like_rgbd_folder(root: Path) -> bool:
@@ -112,7 +116,7 @@ class RgbdFolderSource:
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
-        self._pairs = _pairs(self.root)
+        self._pairs, self.only_color, self.only_depth = _pairs(self.root)
         if not self._pairs:
             raise DataError(self.root, "no frames: expected color/ + depth/ folders or <name>_color.png "
                             "+ <name>_depth.png files")
@@ -128,6 +132,15 @@ class RgbdFolderSource:
 
     def __len__(self) -> int:
         return len(self._pairs)
+
+    def skipped_frames_note(self) -> str | None:
+        """A line naming the frames left out for a missing colour or depth image, or None."""
+        parts = []
+        for names, what in ((self.only_color, "colour but no depth"), (self.only_depth, "depth but no colour")):
+            if names:
+                shown = ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
+                parts.append(f"{len(names)} with {what} ({shown})")
+        return f"{self.root}: skipped {'; '.join(parts)}" if parts else None
 
     def color_path(self, index: int) -> Path:
         """The colour image of frame ``index``."""

@@ -42,6 +42,24 @@ def _no_int_size(kind: type) -> object:
     return build
 
 
+MAX_RANGE_ITEMS = 10_000_000
+"""Longest ``range`` a pickle may build: ``set(range(10**9))`` is a 50-byte pickle that takes gigabytes.
+Containers written item by item are bounded by the file's own size; a range is the one lazy
+sequence the allow-list has, so bounding it bounds every container built from one."""
+
+
+def _bounded_range(*args: object) -> range:
+    """``range`` of at most ``MAX_RANGE_ITEMS`` items."""
+    built = range(*args)
+    try:
+        size = len(built)
+    except OverflowError:
+        size = MAX_RANGE_ITEMS + 1
+    if size > MAX_RANGE_ITEMS:
+        raise pickle.UnpicklingError(f"a range of more than {MAX_RANGE_ITEMS} items is not allowed")
+    return built
+
+
 def _numpy_global(name: str) -> object:
     """``numpy._core.multiarray`` attributes by name, whichever numpy is installed."""
     try:
@@ -60,7 +78,7 @@ def _allowed_globals() -> dict[tuple[str, str], object]:
         ("collections", "OrderedDict"): OrderedDict,
     }
     builtins = {"set": set, "frozenset": frozenset, "complex": complex, "slice": slice,
-                "range": range, "bytes": _no_int_size(bytes), "bytearray": _no_int_size(bytearray)}
+                "range": _bounded_range, "bytes": _no_int_size(bytes), "bytearray": _no_int_size(bytearray)}
     table.update({("builtins", name): value for name, value in builtins.items()})
     # numpy 1.x writes numpy.core.*, numpy 2.x numpy._core.* (protocol 5 uses numeric._frombuffer).
     for package in ("numpy.core", "numpy._core"):

@@ -68,9 +68,10 @@ def _init_distributed(device_kind: str) -> _Dist:
 
 
 def _device(requested: str, dist: _Dist) -> torch.device:
-    if requested == "auto":
-        requested = "cuda" if torch.cuda.is_available() else "cpu"
-    device = torch.device(requested)
+    """The run's device: ``resolve_device``'s (checked to exist), a bare ``cuda`` on the local rank's GPU."""
+    from ..pipeline import resolve_device
+
+    device = resolve_device(requested)
     if device.type == "cuda" and device.index is None:
         device = torch.device("cuda", dist.local_rank)
         torch.cuda.set_device(device)
@@ -96,8 +97,12 @@ class _JsonlLog:
             handle.write(json.dumps(entry) + "\n")
 
 
+RESUMABLE_CHANGES = frozenset({"workers", "checkpoint_every", "log_every"})
+"""Config fields a resumed run may change: they decide neither the samples nor the weights."""
+
+
 def train(
-    config: TrainConfig,
+    config: TrainConfig | None,
     out_dir: str | os.PathLike,
     *,
     resume: bool | str | os.PathLike = False,
@@ -109,7 +114,9 @@ def train(
     """Train (or continue training) a NOCS R-CNN as ``config`` says, writing into ``out_dir``.
 
     Args:
-        config: the run's config; ignored on resume (the checkpoint's own config continues).
+        config: the run's config. On resume the checkpoint's own config continues; a config given
+            then must agree with it (except ``RESUMABLE_CHANGES``), or the run is refused: a resume
+            never silently drops what the caller asked for. None on resume: the checkpoint's.
         out_dir: receives ``checkpoint.pt`` (training state, every ``checkpoint_every`` steps and at
             the end), ``model.pt`` (weights only, at the end), ``train_log.jsonl`` and, with a
             validation set, ``learning_curve.png`` (redrawn after every validation).
@@ -130,6 +137,9 @@ def train(
             raise NocsError(f"--threads must be at least 1, got {threads}")
         torch.set_num_threads(threads)
     out = Path(out_dir)
+    from ..pipeline import resolve_device
+
+    resolve_device(device)  # an unknown or absent device is reported before any process group starts
     dist = _init_distributed("cuda" if device.startswith("cuda") or (device == "auto" and torch.cuda.is_available()) else "cpu")
     dev = _device(device, dist)
 
@@ -137,6 +147,14 @@ def train(
     if resume:
         path = out / CHECKPOINT_NAME if resume is True else Path(resume)
         state = load_training_checkpoint(path)
+        if config is not None:
+            asked, saved = config.to_dict(), state.config.to_dict()
+            differ = sorted(k for k in asked.keys() | saved.keys()
+                            if k not in RESUMABLE_CHANGES and asked.get(k) != saved.get(k))
+            if differ:
+                raise NocsError(f"{path}: --resume continues the run as its checkpoint was configured; the options "
+                                f"given differ from it in {', '.join(differ)} (give the run's own options, or only "
+                                "--resume; a new run needs another --out)")
         config = state.config
         if state.world_size != dist.world_size:
             raise NocsError(f"{path}: saved by {state.world_size} processes, resumed with {dist.world_size}: "
@@ -144,6 +162,8 @@ def train(
         model = state.model
         start = state.step
     else:
+        if config is None:
+            raise NocsError("a new training run needs a config")
         torch.manual_seed(config.seed)  # the same initial weights on every rank
         model = build_model(config.preset, **config.model_overrides)
         init_counts = load_initial_weights(model, config.init_weights) if config.init_weights else None
