@@ -189,7 +189,7 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     summary = predict_dataset(
         args.data, args.out, method=args.method, checkpoint=args.model, gts_dir=args.gts,
         limit=args.limit, device=args.device, batch_size=args.batch_size, gt_masks=args.gt_masks, seed=args.seed,
-        write_json=not args.no_json,
+        write_json=not args.no_json, overlays=args.overlays,
     )
     parts = []
     if summary.pickles:
@@ -411,6 +411,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("data", metavar="DATA", help="dataset root, split, scene or frame folder, or an RGB-D folder")
     p.add_argument("--model", metavar="CKPT", help="model checkpoint for nocs and icp-baseline (default: the shipped one)")
     p.add_argument("--no-json", action="store_true", help="do not write OUT/detections/*.json (results pickles only)")
+    p.add_argument("--overlays", action="store_true", help="also write OUT/overlays/<frame>.jpg: detections at score "
+                   ">= 0.5 (2D box, projected 3D box, label) on the colour image, GT 2D boxes in white")
     p.add_argument("--out", metavar="DIR", required=True, help="folder for the results pickles")
     p.add_argument("--method", choices=("nocs", "icp-baseline", "oracle"), default="nocs",
                    help="nocs: network + NOCS fitter (default); icp-baseline: network masks + ICP of the depth to a "

@@ -164,3 +164,44 @@ def nocs_error_to_rgb(error: np.ndarray, *, max_error: float = 0.2) -> np.ndarra
     error = np.asarray(error, dtype=np.float32)
     valid = np.isfinite(error)
     return _colormap(np.where(valid, error, 0.0) / max_error, valid, cv2.COLORMAP_INFERNO)
+
+
+GT_BOX_COLOR = (255, 255, 255)
+"""Ground-truth 2D boxes on a detections overlay: thin white."""
+
+
+def detections_overlay(
+    rgb: np.ndarray,
+    detections,
+    intrinsics: Intrinsics,
+    *,
+    score_threshold: float = 0.5,
+    gt_boxes_xyxy: np.ndarray | None = None,
+) -> np.ndarray:
+    """A copy of ``rgb`` with the detections at ``score >= score_threshold``: 2D box, projected 3D
+    box (when posed) and a ``class score`` label, in the class colour; GT 2D boxes thin white.
+
+    What a user looks at to judge a model on real frames (``nocs-studio predict --overlays``).
+    """
+    from .categories import CLASS_COLORS, CLASS_NAMES
+
+    image = np.ascontiguousarray(rgb, dtype=np.uint8).copy()
+    for x1, y1, x2, y2 in np.asarray(gt_boxes_xyxy if gt_boxes_xyxy is not None else np.zeros((0, 4))).reshape(-1, 4):
+        cv2.rectangle(image, (int(x1), int(y1)), (int(x2), int(y2)), GT_BOX_COLOR, 1, cv2.LINE_AA)
+    shown = sorted((d for d in detections if d.score >= score_threshold), key=lambda d: -d.score)
+    for detection in shown:
+        color = CLASS_COLORS.get(detection.class_id, (200, 200, 200))
+        if detection.pose is not None:
+            draw_posed_box(image, detection.pose.rt, detection.pose.extents, intrinsics, color=color, thickness=1)
+        x1, y1, x2, y2 = (int(round(v)) for v in np.asarray(detection.box_xyxy))
+        cv2.rectangle(image, (x1, y1), (x2, y2), color, 2, cv2.LINE_AA)
+    font, scale, weight = cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1
+    for detection in shown:
+        color = CLASS_COLORS.get(detection.class_id, (200, 200, 200))
+        text = f"{CLASS_NAMES[detection.class_id]} {detection.score:.2f}"
+        (w, h), base = cv2.getTextSize(text, font, scale, weight)
+        x1, y1 = (int(round(v)) for v in np.asarray(detection.box_xyxy)[:2])
+        y = y1 - 3 if y1 - h - 6 >= 0 else y1 + h + 3
+        cv2.rectangle(image, (x1, y - h - 2), (x1 + w + 2, y + base - 1), (0, 0, 0), -1)
+        cv2.putText(image, text, (x1 + 1, y - 1), font, scale, color, weight, cv2.LINE_AA)
+    return image

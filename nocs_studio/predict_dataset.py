@@ -144,6 +144,7 @@ def predict_dataset(
     gt_masks: bool = False,
     seed: int = 0,
     write_json: bool = True,
+    overlays: bool = False,
     progress: bool = True,
 ) -> PredictSummary:
     """Run ``method`` over the frames of ``data``; write per-frame JSON and, where GT exists, results pickles.
@@ -168,6 +169,8 @@ def predict_dataset(
         gt_masks: ``icp-baseline`` on the GT masks instead of the network's (no checkpoint needed).
         seed: RANSAC / ICP seed (each frame starts from it).
         write_json: write ``OUT/detections/``.
+        overlays: write ``OUT/overlays/<frame>.jpg``: the detections at score >= 0.5 as 2D boxes,
+            projected 3D boxes and labels on the colour image, GT 2D boxes in white.
         progress: show a tqdm progress bar.
 
     Raises:
@@ -224,6 +227,8 @@ def predict_dataset(
                         detections, frame_id=source.frame_ids[index], image=os.path.abspath(path), intrinsics=frame.intrinsics,
                         model=checkpoint if needs_model else None, method=method))
                 gt = frames.ground_truth(index, frame)
+                if overlays:
+                    _write_overlay(out / "overlays" / f"{name}.jpg", frame, detections, gt)
                 if gt is not None:
                     result = detections_to_result(detections, gt, image_id=index, image_path=frames.image_path(index))
                     if gt.pose_known is not None:
@@ -233,6 +238,20 @@ def predict_dataset(
             bar.update(len(loaded))
     return PredictSummary(frames=count, detections=kept, failed_fits=failed, out_dir=out, pickles=pickles,
                           json_dir=json_dir)
+
+
+def _write_overlay(path: Path, frame: Frame, detections, gt) -> None:
+    import cv2
+
+    from .io.atomic import atomic_write_bytes
+    from .overlays import detections_overlay
+
+    boxes = None
+    if gt is not None and len(gt.bboxes) and np.all(np.any(np.asarray(gt.bboxes) != 0, axis=1)):
+        boxes = np.asarray(gt.bboxes, np.float64)[:, [1, 0, 3, 2]]  # (y1, x1, y2, x2) -> (x1, y1, x2, y2)
+    image = detections_overlay(frame.rgb, detections, frame.intrinsics, gt_boxes_xyxy=boxes)
+    ok, data = cv2.imencode(".jpg", cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, 90])
+    atomic_write_bytes(path, data.tobytes())
 
 
 class _NocsFrames:

@@ -57,7 +57,7 @@ def test_rle_is_cocos_column_major_encoding():
 def test_predict_on_an_rgbd_folder_writes_the_documented_json_with_the_shipped_model(rgbd_folder, tmp_path, capsys):
     folder, truth = rgbd_folder
     out = tmp_path / "out"
-    assert main(["predict", str(folder), "--out", str(out), "--device", "cpu"]) == 0  # no --model: shipped checkpoint
+    assert main(["predict", str(folder), "--out", str(out), "--device", "cpu", "--overlays"]) == 0  # no --model: shipped
     err = capsys.readouterr().err
     assert "no results pickles" in err and "detections of 2 frames" in err
     assert not list(out.glob("*.pkl"))
@@ -89,6 +89,18 @@ def test_predict_on_an_rgbd_folder_writes_the_documented_json_with_the_shipped_m
                            for c, m in truth[path.stem])
                 found += best[0] >= 0.5 and best[1] == det["class_id"]
     assert found >= 3, found
+    # The overlays draw each confident detection's 2D box in its class colour.
+    import cv2
+    from nocs_studio.categories import CLASS_COLORS
+
+    for path in files:
+        image = cv2.cvtColor(cv2.imread(str(out / "overlays" / f"{path.stem}.jpg")), cv2.COLOR_BGR2RGB)
+        assert image.shape == (240, 320, 3)
+        for det in read_frame_detections(path)["detections"]:
+            if det["score"] >= 0.5:
+                x1, y1, x2, y2 = (int(round(v)) for v in det["box_xyxy"])
+                edge = image[min(y2, 239), x1 + 2:x2 - 2].astype(int)  # the bottom edge, clear of the label
+                assert np.median(np.abs(edge - CLASS_COLORS[det["class_id"]]).max(axis=1)) < 60
 
 
 def _yxyx(xyxy):
