@@ -95,16 +95,13 @@ browser_for_tests() {   # Browser tests drive Debian's Chromium through Playwrig
 }
 
 run_pip() {   # run_pip WHAT ARGS...: pip install ARGS, its output on the terminal and in $log
-  local what=$1 rc
+  local what=$1 rc=0
   shift
   echo "+ pip install $*" >>"$log"
-  set +e
-  # Unbuffered so that pip's lines appear as they happen; the filter drops a warning that this
-  # machine's pip configuration can print per package (the log keeps everything).
+  # Unbuffered so that pip's lines appear as they happen; the filter drops a warning that a pip
+  # configuration with file:// indexes prints per package (the log keeps everything).
   PYTHONUNBUFFERED=1 .venv/bin/python -m pip install "$@" 2>&1 | tee -a "$log" |
-    sed -u "/^WARNING: Location '.*' is ignored: it is neither a file nor a directory/d" >&2
-  rc=${PIPESTATUS[0]}
-  set -e
+    sed -u "/^WARNING: Location '.*' is ignored: it is neither a file nor a directory/d" >&2 || rc=$?
   [ "$rc" = 0 ] || fail "pip could not install $what (exit $rc; the lines above are the end of its output; full log: $log)"
 }
 
@@ -167,9 +164,9 @@ if [ -n "$NOCS_TORCH_INDEX_URL" ]; then
     --index-url "$NOCS_TORCH_INDEX_URL" "torch==$TORCH_VERSION" "torchvision==$TORCHVISION_VERSION"
 else
   step "torch $TORCH_VERSION + torchvision $TORCHVISION_VERSION (PyPI's CUDA build)"
-  echo "  3.0 GB of wheels (torch 0.55 GB, NVIDIA CUDA libraries 2.2 GB, triton 0.25 GB), 5.3 GB installed;" >&2
-  echo "  about 2-3 min from a local disk, plus the download: about 5 min at 10 MB/s." >&2
-  echo "  pip is silent while it unpacks them. A CPU-only machine can take the 0.2 GB CPU build instead:" >&2
+  echo "  3.0 GB of wheels (torch 0.55 GB, NVIDIA CUDA libraries 2.2 GB, triton 0.25 GB), 5.3 GB once" >&2
+  echo "  installed: about 3 min on 2 cores with a fast link (at 10 MB/s the download alone is 5 min)," >&2
+  echo "  most of it unpacking, when pip prints nothing. A CPU-only machine can take the 0.2 GB CPU build:" >&2
   echo "  rm -rf .venv; NOCS_TORCH_INDEX_URL=https://download.pytorch.org/whl/cpu bash scripts/setup.sh" >&2
   run_pip "torch==$TORCH_VERSION torchvision==$TORCHVISION_VERSION" \
     "torch==$TORCH_VERSION" "torchvision==$TORCHVISION_VERSION"
@@ -177,7 +174,7 @@ fi
 
 extras=""
 [ "$want_test" = 1 ] && extras="[test]"
-step "nocs-studio and its dependencies (pip install -e .$extras; about 1 min, open3d is 0.9 GB installed)"
+step "nocs-studio and its dependencies (pip install -e .$extras; about 2 min, open3d is 0.9 GB of it)"
 run_pip "nocs-studio (pip install -e .$extras)" -e ".$extras"
 
 if [ "$want_test" = 1 ]; then
