@@ -44,7 +44,7 @@ def _loss_values(model, targets) -> dict[str, float]:
 
 
 def test_presets_and_config_round_trip():
-    assert set(PRESETS) == {"paper", "cpu"}
+    assert set(PRESETS) == {"paper", "cpu", "cpu-pretrained"}
     paper, cpu = PRESETS["paper"], PRESETS["cpu"]
     assert (paper.backbone, paper.min_size, paper.max_size, paper.nocs_bins, paper.nocs_head_layers) == ("resnet50", 480, 640, 32, 4)
     assert (paper.nocs_head_channels, paper.nocs_norm, paper.box_batch_size_per_image) == (256, "batch", 512)
