@@ -435,7 +435,8 @@ def build_parser() -> argparse.ArgumentParser:
         "atomic checkpoints, exact --resume. Multi-GPU / multi-node: start it with torchrun.",
     )
     p.add_argument("--out", metavar="DIR", required=True, help="run folder: checkpoint.pt, model.pt, train_log.jsonl")
-    p.add_argument("--preset", choices=("cpu", "paper"), help="model preset and its schedule (default cpu)")
+    p.add_argument("--preset", choices=("cpu", "cpu-pretrained", "paper"),
+                   help="model preset and its schedule (default cpu; cpu-pretrained: an ImageNet EfficientNet-Lite0 body)")
     p.add_argument("--config", metavar="FILE", help="JSON or TOML file of training settings (over the preset)")
     p.add_argument("--camera", action="append", metavar="PATH", help="CAMERA-style data (repeatable)")
     p.add_argument("--real", action="append", metavar="PATH", help="REAL data (repeatable)")
@@ -483,6 +484,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--export", metavar="DIR", help="export the labels in the REAL275 layout to DIR (replaced whole)")
     p.add_argument("--bop", action="store_true", help="with --export: also write BOP scene_gt/scene_camera/masks")
     p.add_argument("--split", default="test", help="with --export: the REAL split name (default test)")
+    p.add_argument("--rebuild-journal", action="store_true",
+                   help="rebuild the damaged or missing journal of --project from its labels (the damaged one is kept "
+                   "beside it), then exit; the project opens read-only until then")
     p.add_argument("--serve", action="store_true", help="annotate in the browser (the viewer's annotation mode)")
     p.add_argument("--host", default="127.0.0.1", help="with --serve: interface to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8080, help="with --serve: port (default 8080)")

@@ -1,12 +1,13 @@
 """Training configuration: data sources, the staged schedule, optimiser and bookkeeping.
 
-Kept free of torch. A config is built from a preset (``paper`` or ``cpu``, named after the model
-presets they train), then updated by a JSON or TOML file and by command-line options.
+Kept free of torch. A config is built from a preset (``paper``, ``cpu`` or ``cpu-pretrained``, named
+after the model presets they train), then updated by a JSON or TOML file and by command-line options.
 
 The staged schedule (the public 2019 code, ``paper``): ``heads`` 100K steps at 1e-3 (ResNet body
 frozen), ``res4+`` 30K at 1e-4 (ResNet stages 4 and 5 plus everything after them), ``all`` 270K at
 1e-5. Freezing the body only makes sense with pretrained weights; the ``cpu`` preset trains from
-scratch (no pretrained weights exist offline), so its shortened schedule trains ``all`` layers.
+scratch, so its shortened schedule trains ``all`` layers; ``cpu-pretrained`` starts from the ImageNet
+body a package ships (its first levels frozen by the model preset) at half the ``cpu`` rate.
 """
 
 from __future__ import annotations
@@ -182,6 +183,16 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
     "cpu": TrainConfig(
         preset="cpu",
         stages=(Stage("all", 2e-2, 20_000), Stage("all", 2e-3, 5_000)),
+        warmup_steps=200,
+        checkpoint_every=250,
+        val_every=1000,
+        val_frames=30,
+    ),
+    # The ImageNet body starts trained (its frozen BatchNorm and first levels stay as loaded): half
+    # the cpu preset's rate, and fewer steps before the drop.
+    "cpu-pretrained": TrainConfig(
+        preset="cpu-pretrained",
+        stages=(Stage("all", 1e-2, 8_000), Stage("all", 1e-3, 2_000)),
         warmup_steps=200,
         checkpoint_every=250,
         val_every=1000,
