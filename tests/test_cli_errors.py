@@ -140,3 +140,19 @@ def test_predict_says_which_frames_of_an_rgbd_folder_it_skips(tmp_path, capsys):
     assert "skipped 2 with colour but no depth (b, c); 1 with depth but no colour (d)" in err
     assert [p.name for p in (tmp_path / "out" / "detections").iterdir()] == ["a.json"]
     shutil.rmtree(folder)
+
+
+def test_init_weights_from_another_presets_checkpoint_is_one_line(tiny_camera_dataset, tmp_path, capsys):
+    import json
+
+    from nocs_studio.model import build_model, save_checkpoint
+    from test_train import TINY_MODEL
+
+    save_checkpoint(tmp_path / "pretrained.pt", build_model("cpu-pretrained", **TINY_MODEL))
+    config = tmp_path / "c.json"
+    config.write_text(json.dumps({"model_overrides": TINY_MODEL, "stages": [{"layers": "all", "lr": 0.01, "steps": 1}]}))
+    out = tmp_path / "run"
+    assert main(["train", "--config", str(config), "--camera", str(tiny_camera_dataset), "--out", str(out),
+                 "--init-weights", str(tmp_path / "pretrained.pt")]) == 2
+    _one_line_error(capsys, "pretrained.pt", "'cpu-pretrained' preset", "this run trains 'cpu'")
+    assert not (out / "model.pt").exists()

@@ -25,7 +25,7 @@ RESNET_KEYS = ("conv1.weight", "layer1.0.conv1.weight")
 BODY_PREFIX = "backbone.body."
 
 
-def _state_dict(path: Path) -> dict:
+def _state_dict(path: Path, *, expected_preset: str | None = None) -> dict:
     if not path.is_file():
         raise DataError(path, "no such weights file")
     try:
@@ -35,7 +35,12 @@ def _state_dict(path: Path) -> dict:
     if isinstance(payload, dict) and payload.get("format") == "nocs-studio-model":
         from ..model.checkpoint import read_checkpoint
 
-        payload = read_checkpoint(path)["state_dict"]
+        checkpoint = read_checkpoint(path)
+        preset = getattr(checkpoint.get("config"), "preset", None)
+        if expected_preset is not None and preset is not None and preset != expected_preset:
+            raise DataError(path, f"a checkpoint of the {preset!r} preset; this run trains {expected_preset!r}: most "
+                            "of its tensors would not fit (start from a checkpoint of the same preset)")
+        payload = checkpoint["state_dict"]
     elif isinstance(payload, dict) and isinstance(payload.get("model"), dict):  # torchvision reference scripts
         payload = payload["model"]
     if not isinstance(payload, dict) or not all(isinstance(v, torch.Tensor) for v in payload.values()):
@@ -48,6 +53,10 @@ def _state_dict(path: Path) -> dict:
 def load_initial_weights(model: torch.nn.Module, path: str | os.PathLike) -> dict:
     """Copy the file's tensors that match the model by name and shape; returns counts.
 
+    A NOCS Studio checkpoint must be of the model's preset (another preset's tensors mostly do not
+    fit, and a run that silently started from a third of them would be a different experiment);
+    torchvision files load partially by design (their COCO predictors do not fit).
+
     Returns:
         ``{"loaded": n, "skipped_shape": n, "unused": n, "model_tensors": n}``.
 
@@ -55,7 +64,8 @@ def load_initial_weights(model: torch.nn.Module, path: str | os.PathLike) -> dic
         DataError: unreadable file, or one that matches none of the model's tensors.
     """
     path = Path(path)
-    source = _state_dict(path)
+    model_config = getattr(model, "config", None)
+    source = _state_dict(path, expected_preset=getattr(model_config, "preset", None))
     own = model.state_dict()
     matching = {k: v for k, v in source.items() if k in own and v.shape == own[k].shape}
     skipped = sum(1 for k, v in source.items() if k in own and v.shape != own[k].shape)
