@@ -183,8 +183,10 @@ if [ "$want_test" = 1 ]; then
 fi
 
 step "import check"
-.venv/bin/python -c 'import torch, torchvision, nocs_studio, annotate, viewer, open3d' 2>>"$log" ||
-  fail "the install did not import (see the end of $log)"
+if ! err=$(.venv/bin/python -c 'import torch, torchvision, nocs_studio, annotate, viewer, open3d' 2>&1); then
+  echo "$err" >>"$log"
+  fail "the install did not import: $(echo "$err" | tail -n 1) (traceback at the end of $log)"
+fi
 quick_check || fail "the installed versions are not the ones asked for (see $log)"
 stamp_of "$([ "$want_test" = 1 ] && echo test || echo base)" >"$stamp"
 echo "setup: ready (.venv, $(du -sh .venv 2>/dev/null | cut -f1), $(elapsed))" >&2
