@@ -42,6 +42,13 @@ def run_annotate_command(args: argparse.Namespace) -> int:
 
     if args.mesh and not args.click:
         raise NocsError("--mesh only applies with --click")
+    if getattr(args, "rebuild_journal", False):  # needs only the project folder: no frames are read
+        from .store import rebuild_journal
+
+        if args.project is None:
+            raise NocsError("--rebuild-journal needs --project DIR (the project folder its warning names)")
+        print(rebuild_journal(args.project), file=sys.stderr)
+        return 0
     click = None
     if args.click:
         frame, u, v, name = args.click
@@ -54,8 +61,8 @@ def run_annotate_command(args: argparse.Namespace) -> int:
         for index, problem in sorted(session.depth_problems.items()):
             print(f"warning: frame {index} has no depth ({problem}): not fused; exported with empty depth",
                   file=sys.stderr)
-        if session.store.recovered is not None:
-            print(f"warning: {session.store.root}: {session.store.recovered}; rebuilt from the journal", file=sys.stderr)
+        for warning in session.store.warnings:  # a rebuilt snapshot, a cut-off last line, a read-only project
+            print(f"warning: {warning}", file=sys.stderr)
         if click is not None:
             frame, u, v, class_id = click
             if not 0 <= frame < len(session.sequence):

@@ -104,7 +104,7 @@ def normalise_field(field: str, value):
 
 
 def _flags(value) -> list[str]:
-    if isinstance(value, str) or not all(isinstance(flag, str) for flag in value):
+    if not isinstance(value, (list, tuple)) or not all(isinstance(flag, str) for flag in value):
         raise LabelEditError(f"flags must be a list of strings, got {value!r}")
     return sorted(set(value))
 

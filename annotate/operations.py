@@ -11,7 +11,9 @@ An operation is a JSON object with an ``op`` name:
 - ``{"op": "undo"}`` / ``{"op": "redo"}``: history steps, journaled like edits so they survive a restart.
 
 Operations are applied in place after they are checked, so replaying a long journal costs time linear
-in its length; a failed check leaves the state untouched.
+in its length. An edit is all or nothing: a single operation checks every value before it changes
+anything, and a batch takes back the operations it applied when a later one fails, whatever the
+exception; values of the wrong type are refused as ``LabelEditError`` like any other bad value.
 """
 
 from __future__ import annotations
@@ -33,9 +35,13 @@ HISTORY_LIMIT = 1000
 identically, or an ``undo`` journaled by one could find nothing to undo in another."""
 
 
+_MALFORMED = (TypeError, ValueError, KeyError, IndexError, AttributeError)
+"""What checking a value of the wrong type can raise (e.g. iterating a number): refused as a bad edit."""
+
+
 def _object(state: dict, op: dict) -> dict:
     object_id = op.get("id")
-    if object_id not in state["objects"]:
+    if not isinstance(object_id, str) or object_id not in state["objects"]:
         raise LabelEditError(f"no object {object_id!r} in the labels")
     return state["objects"][object_id]
 
@@ -53,6 +59,15 @@ def apply_edit(state: dict, op: dict) -> dict:
     """
     if not isinstance(op, dict):
         raise LabelEditError(f"an operation must be a JSON object, got {op!r}")
+    try:
+        return _apply_checked(state, op)
+    except LabelEditError:
+        raise
+    except _MALFORMED as error:
+        raise LabelEditError(f"malformed {op.get('op')!r} operation ({type(error).__name__}: {error})") from error
+
+
+def _apply_checked(state: dict, op: dict) -> dict:
     kind = op.get("op")
     if kind == "add_object":
         obj = normalise_object(op.get("object"))
@@ -106,14 +121,19 @@ def apply_edit(state: dict, op: dict) -> dict:
         if not isinstance(ops, list) or not ops:
             raise LabelEditError("a batch needs a non-empty list 'ops'")
         inverses: list[dict] = []
+        next_number = state["next_object_number"]  # an add's inverse keeps ids unused; a rollback restores it
         try:
-            for sub in ops:
+            for number, sub in enumerate(ops, 1):
                 if isinstance(sub, dict) and sub.get("op") in HISTORY_OPS:
                     raise LabelEditError("undo/redo cannot be part of a batch")
-                inverses.append(apply_edit(state, sub))
-        except LabelEditError:
+                try:
+                    inverses.append(apply_edit(state, sub))
+                except LabelEditError as error:
+                    raise LabelEditError(f"operation {number} of the batch: {error}") from error
+        except BaseException:  # any failure, not only a refused edit: take back what was applied
             for inverse in reversed(inverses):
                 apply_edit(state, inverse)
+            state["next_object_number"] = next_number
             raise
         return {"op": "batch", "ops": inverses[::-1]}
     raise LabelEditError(f"unknown operation {kind!r}")
@@ -161,8 +181,9 @@ class History:
             apply_edit(state, copy.deepcopy(step["edit"]))
             self.undo_stack.append(self.redo_stack.pop())
         else:
+            edit = copy.deepcopy(op)
             inverse = apply_edit(state, op)
-            self.undo_stack.append({"edit": copy.deepcopy(op), "inverse": inverse})
+            self.undo_stack.append({"edit": edit, "inverse": inverse})
             del self.undo_stack[: max(0, len(self.undo_stack) - self.limit)]
             self.redo_stack.clear()
 

@@ -268,10 +268,12 @@ def test_torn_journal_tail_is_dropped_and_overwritten(tmp_path):
     journal = project / "journal.jsonl"
     good = journal.read_bytes()
     torn = encode_entry(4, {"op": "remove_object", "id": "obj-1"})
-    for tail in (torn[: len(torn) // 2], torn[:-3] + b"}}\n", b"\0" * 40):  # cut short, bad checksum, zeros
+    for tail in (torn[: len(torn) // 2], b"\0" * 40):  # cut short by a kill, zeros left by a machine crash
         journal.write_bytes(good + tail)
         store = LabelStore.open(project)
         assert store.torn_bytes == len(tail) and store.state == expected
+        assert store.warnings == [store.warnings[0]] and f"line 4: the last line is incomplete ({len(tail)} bytes" in \
+            store.warnings[0] and "edits up to 3" in store.warnings[0]
         store.update_object("obj-2", instance_name="renamed")  # the next edit replaces the torn line
         store.close()
         (project / "labels.json").unlink()
@@ -280,6 +282,10 @@ def test_torn_journal_tail_is_dropped_and_overwritten(tmp_path):
             assert _journal_seqs(project) == [1, 2, 3, 4]
         journal.write_bytes(good)
         (project / "labels.json").unlink()
+    # a complete last line with a bad checksum was written whole (the newline comes last): damage, not a torn write
+    journal.write_bytes(good + torn[:-3] + b"}}\n")
+    with pytest.raises(DataError, match=r"journal.jsonl: line 4: damaged entry"):
+        LabelStore.open(project)
 
 
 def test_damage_before_the_last_journal_line_is_reported(tmp_path):
