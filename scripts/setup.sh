@@ -157,7 +157,13 @@ fi
 # The torch pair is pinned here (pyproject only asks for a range) so that every machine gets the
 # same, tested build; pip skips it when it is already installed. The figures are measured with the
 # default (CUDA) build from PyPI, see the README's Quickstart.
-if [ -n "$NOCS_TORCH_INDEX_URL" ]; then
+have_torch=$(.venv/bin/python -c 'import importlib.metadata as m; print(m.version("torch"))' 2>/dev/null || true)
+if [ -n "$have_torch" ]; then
+  step "torch $TORCH_VERSION + torchvision $TORCHVISION_VERSION"
+  echo "  torch $have_torch is installed: pip keeps a build that matches the pin (rm -rf .venv to change builds)" >&2
+  run_pip "torch==$TORCH_VERSION torchvision==$TORCHVISION_VERSION" \
+    ${NOCS_TORCH_INDEX_URL:+--index-url "$NOCS_TORCH_INDEX_URL"} "torch==$TORCH_VERSION" "torchvision==$TORCHVISION_VERSION"
+elif [ -n "$NOCS_TORCH_INDEX_URL" ]; then
   step "torch $TORCH_VERSION + torchvision $TORCHVISION_VERSION from $NOCS_TORCH_INDEX_URL"
   echo "  (the CPU-only build is about 0.2 GB of wheels instead of 3.0 GB)" >&2
   run_pip "torch==$TORCH_VERSION torchvision==$TORCHVISION_VERSION from $NOCS_TORCH_INDEX_URL" \

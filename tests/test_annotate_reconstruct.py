@@ -104,6 +104,7 @@ def test_frames_without_depth_are_flagged_and_bridged():
     assert tracked_only < 0.01
 
 
+@pytest.mark.slow
 def test_sim_eval_reports_the_engines_accuracy():
     from annotate.sim_eval import evaluate_sim_scan
 

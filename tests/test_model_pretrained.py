@@ -85,6 +85,7 @@ def _targets(images):
     return targets
 
 
+@pytest.mark.slow
 def test_the_preset_trains_a_step_with_frozen_levels_and_statistics_fixed(tmp_path):
     torch.manual_seed(0)
     model = build_model("cpu-pretrained", **TINY)
