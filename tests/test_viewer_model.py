@@ -63,7 +63,9 @@ class _CountingLoad:
 
 
 def _app(scene, model):
-    return App(open_source(scene.root, gts_dir=scene.gts_dir), model, port=0, point_budget=4000, prefetch=0)
+    app = App(open_source(scene.root, gts_dir=scene.gts_dir), model, port=0, point_budget=4000, prefetch=0)
+    app.controls.score.value = 0.0  # random weights score low: show every detection
+    return app
 
 
 def test_model_detections_fill_the_scene_table_and_layers(scene, checkpoints):
@@ -108,14 +110,15 @@ def test_model_detections_fill_the_scene_table_and_layers(scene, checkpoints):
         assert len(inside)
         np.testing.assert_array_equal(app.scene._points.colors[inside[-1]],
                                       nocs_to_rgb(top.nocs[pr[inside[-1]], pc[inside[-1]]].astype(np.float32)))
-        # Cached per frame: going away and back runs no inference again.
+        # The model ran ahead over the whole sequence, once a frame: going away and back runs nothing again.
+        assert len(load.calls) == len(app.source) == 3
         app.show_frame(1)
-        assert model.wait_idle(60)
-        seen = len(load.calls)
-        assert seen == 2 and len(app.current.predictions.objects) > 0
+        assert model.wait_idle(60) and len(app.current.predictions.objects) > 0
         app.show_frame(0)
         app.show_frame(1)
-        assert model.wait_idle(60) and len(load.calls) == seen
+        assert model.wait_idle(60) and len(load.calls) == 3
+        assert app.model_progress.text.content.startswith("**3/3** frames ready")
+        assert not app.model_progress.bar.visible  # nothing left to do
         # The mAP counts the model's frames (the map panel evaluates GT against them).
         assert app.map_panel.wait() and app.map_panel.report.num_images == 2
     finally:
@@ -202,3 +205,90 @@ def test_run_viewer_with_a_broken_checkpoint_says_so_and_keeps_serving(scene, ch
         stop.set()
         thread.join(10)
     assert not thread.is_alive()
+
+
+class _GatedLoad:
+    """A stand-in network that finds nothing and computes a frame only when the test lets it."""
+
+    def __init__(self):
+        import threading
+
+        self.gate = threading.Semaphore(0)
+        self.frames: list[int] = []
+
+    def __call__(self, path, *, device, max_detections):
+        gated = self
+
+        class _Predictor:
+            def predict(self, rgb, depth, k):
+                assert gated.gate.acquire(timeout=120), "the test never let this frame run"
+                gated.frames.append(int(rgb.sum()))
+                return []
+
+        return _Predictor()
+
+
+def _wait(predicate, timeout_s=60.0):
+    """True once ``predicate()`` is (the worker and playback threads catch up); False after ``timeout_s``."""
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def test_the_model_runs_ahead_and_play_waits_for_its_frames(scene, checkpoints):
+    gated = _GatedLoad()
+    model = ModelPredictions(checkpoints / "tiny.pt", device="cpu", load=gated)
+    app = _app(scene, model)
+    try:
+        assert app.model_progress is not None and app.controls.wait_for_model.value  # on when a model runs
+        assert _wait(lambda: model.state().running == 0)  # the frame on screen first
+        assert "**0/3** frames ready" in app.model_progress.text.content and app.model_progress.bar.visible
+        assert "not reached this frame" in app.controls.status.content
+        gated.gate.release()  # frame 1 of 3 done
+        assert _wait(lambda: model.is_ready(0) and model.state().running == 1)
+        assert _wait(lambda: "**1/3** frames ready" in app.model_progress.text.content)
+        assert app.model_progress.bar.value == pytest.approx(100 / 3)
+        # Playing fast, it stops short of the frame the model has not done and says so.
+        app.controls.fps.value = 30.0
+        app.controls.set_playing(True)
+        assert _wait(lambda: app.controls.waiting_for == 1)
+        assert app.current.index == 0 and app.frames_shown == 1
+        assert "Play waits for frame 2" in app.model_progress.text.content
+        gated.gate.release()  # frame 2 done: playback moves on to it, then waits for frame 3
+        assert _wait(lambda: app.controls.waiting_for == 2)
+        assert app.current.index == 1 and not app.current.predictions.pending
+        app.controls.set_playing(False)
+        assert app.controls.waiting_for is None and "waits" not in app.model_progress.text.content
+        # Without waiting, playback runs over the pending frame.
+        app.controls.wait_for_model.value = False
+        shown = app.frames_shown
+        app.controls.set_playing(True)
+        assert _wait(lambda: app.frames_shown >= shown + 4)
+        app.controls.set_playing(False)
+        gated.gate.release()
+        assert model.wait_idle(60) and len(gated.frames) == 3  # each frame ran once
+        assert "**3/3** frames ready" in app.model_progress.text.content and not app.model_progress.bar.visible
+    finally:
+        for _ in range(3):
+            gated.gate.release()
+        app.stop()
+
+
+def test_playback_does_not_wait_for_a_checkpoint_that_does_not_load(scene, checkpoints):
+    model = ModelPredictions(checkpoints / "broken.pt", device="cpu")
+    app = _app(scene, model)
+    try:
+        assert model.wait_idle(30) and model.error is not None
+        assert all(model.is_ready(i) for i in range(3))
+        app.controls.fps.value = 30.0
+        app.controls.set_playing(True)
+        assert _wait(lambda: app.frames_shown >= 4)
+        app.controls.set_playing(False)
+        assert "does not run" in app.model_progress.text.content
+    finally:
+        app.stop()

@@ -23,6 +23,10 @@ from .serve import local_url
 from nocs_studio.io.sources import FrameSource
 
 
+PANEL_WIDTH_PX = 400
+"""Width of the control panel, docked on the right: the 2D images take its width."""
+
+
 class App:
     """The inspection viewer of one frame source.
 
@@ -37,7 +41,7 @@ class App:
         port: port (0 picks a free one; read ``port``).
         cache_frames: prepared frames kept in memory.
         point_budget: most points sent per frame.
-        panel_width: width of the 2D panel images in pixels.
+        panel_width: width of the 2D panel images in pixels (about the panel's, so that they are sharp).
         prefetch: frames after the shown one to prepare in the background (0: none).
         verbose: let viser print its banner.
 
@@ -45,7 +49,8 @@ class App:
         server: the viser server.
         cache: the prepared-frame cache.
         map_panel: the mAP over the frames seen (``viewer.map_panel.MapPanel``).
-        model_panel: checkpoint choice and inference progress (``ModelPredictions`` only, else None).
+        model_panel: checkpoint choice and inference status (``ModelPredictions`` only, else None).
+        model_progress: "k/N frames ready" and a bar at the top (``ModelPredictions`` only, else None).
         last_update_s: seconds the last frame change took from the change to the scene update
             being queued for sending.
     """
@@ -59,7 +64,7 @@ class App:
         port: int = 8080,
         cache_frames: int = 32,
         point_budget: int = 60_000,
-        panel_width: int = 320,
+        panel_width: int = 400,
         prefetch: int = 2,
         verbose: bool = False,
     ):
@@ -67,6 +72,9 @@ class App:
         self.predictions = predictions
         self.server = viser.ViserServer(host=host, port=port, label="NOCS Studio", verbose=verbose)
         self.server.gui.configure_theme(control_width="large")
+        # Docked, so that the 3D view has the rest of the window rather than lying under the panel.
+        self.server.gui.main_panel.dock_right()
+        self.server.gui.main_panel.set_width(PANEL_WIDTH_PX)
         self.cache = FrameCache(source, predictions, max_frames=cache_frames, point_budget=point_budget,
                                 panel_width=panel_width)
         self._lock = threading.RLock()
@@ -78,11 +86,21 @@ class App:
         self.frames_shown = 0
 
         gui = self.server.gui
+        # Top to bottom: what is shown and the playback, the model's progress, the 2D images (in
+        # view without scrolling), then the folded settings, the objects, the mAP and the model.
         self.title = gui.add_markdown(self._title())
         self.controls = Controls(self.server, frame_count=len(source))
+        self.model_progress = None
+        if isinstance(predictions, ModelPredictions):
+            from .model_panel import ModelProgress
+
+            self.model_progress = ModelProgress(self.server)
+            self.controls.set_ready_check(predictions.is_ready)
+            self.controls.on_wait(self.model_progress.set_waiting)
+        self.images = ImagePanel(self.server)
+        self.controls.add_settings()
         self.table = ObjectTable(self.server)
         self.map_panel = MapPanel(self.server, protocol=str(self.controls.protocol.value))
-        self.images = ImagePanel(self.server)
         self.scene = ScenePanel(self.server, camera_to_world=source.camera_to_world)
 
         @self.controls.on_frame
@@ -117,6 +135,8 @@ class App:
         self.model_panel = ModelPanel(self.server, checkpoints=find_checkpoints(model.checkpoint),
                                       initial=model.checkpoint)
         model.on_state(self.model_panel.show)
+        model.on_state(self.model_progress.show)
+        model.run_ahead(self.source.load, len(self.source))
 
         @model.on_ready
         def _(index: int) -> None:
@@ -147,9 +167,9 @@ class App:
             self.map_panel.add(prepared)
 
     def _title(self) -> str:
-        title = f"**{self.source.kind}**: `{self.source.root.name}` ({len(self.source)} frames)"
+        title = f"**{self.source.kind}** `{self.source.root.name}`, {len(self.source)} frames"
         if self.predictions is not None:
-            title += f", detections from {self.predictions.name}"
+            title += f"; {self.predictions.name}"
         return title
 
     @property
@@ -229,7 +249,7 @@ class App:
         if prepared.predictions is None:
             return f"{where}  \nno detections for this frame"
         if prepared.predictions.pending:
-            return f"{where}  \nrunning the model on this frame..."
+            return f"{where}  \nthe model has not reached this frame yet (GT boxes only)"
         counts: dict[str, int] = {}
         for obj in prepared.predictions.objects:
             counts[CLASS_NAMES[obj.class_id]] = counts.get(CLASS_NAMES[obj.class_id], 0) + 1

@@ -12,6 +12,9 @@ LAYERS = ("points", "NOCS colours", "detections", "ground truth", "labels", "NOC
           "frustum", "trajectory")
 """Layer toggles of the 3D scene ("NOCS shape" and "fit inliers" need detections with NOCS maps)."""
 LAYERS_OFF_AT_START = frozenset({"NOCS colours", "fit inliers"})
+DEFAULT_SCORE_THRESHOLD = 0.5
+"""Detections scoring less are hidden at start: below it a trained model's boxes are mostly
+duplicates and misses that crowd the confident ones."""
 
 
 @dataclass(frozen=True)
@@ -26,7 +29,7 @@ class DisplayOptions:
         iou_method: the 3D IoU of the object table (``nocs_studio.evaluate.IOU_METHODS``).
     """
 
-    score_threshold: float = 0.0
+    score_threshold: float = DEFAULT_SCORE_THRESHOLD
     classes: frozenset[int] = frozenset(OBJECT_CLASS_IDS)
     layers: frozenset[str] = field(default_factory=lambda: frozenset(LAYERS) - LAYERS_OFF_AT_START)
     selected: int | None = None

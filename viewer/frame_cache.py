@@ -108,7 +108,8 @@ def nocs_point_colors(
 def _resize(image: np.ndarray, size: tuple[int, int], *, nearest: bool) -> np.ndarray:
     if image.shape[1] == size[0] and image.shape[0] == size[1]:
         return image
-    return cv2.resize(image, size, interpolation=cv2.INTER_NEAREST if nearest else cv2.INTER_AREA)
+    smooth = cv2.INTER_AREA if size[0] < image.shape[1] else cv2.INTER_LINEAR  # area: shrinking without aliasing
+    return cv2.resize(image, size, interpolation=cv2.INTER_NEAREST if nearest else smooth)
 
 
 def _label_images(frame: Frame, size: tuple[int, int]) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -152,8 +153,9 @@ def prepare_frame(
     except DataError as exc:
         return PreparedFrame(index, frame_id, error=str(exc))
     points, colors, pixels = downsample_cloud(frame, point_budget=point_budget)
-    factor = min(1.0, panel_width / frame.intrinsics.width)
-    panel_k = frame.intrinsics.scaled(factor) if factor < 1.0 else frame.intrinsics
+    # Every frame's panels take the panel's width, so the 2D view looks the same whatever the frame size.
+    factor = panel_width / frame.intrinsics.width
+    panel_k = frame.intrinsics.scaled(factor) if factor != 1.0 else frame.intrinsics
     size = (panel_k.width, panel_k.height)
     mask_rgb, gt_nocs_rgb = _label_images(frame, size)
     prepared = PreparedFrame(
@@ -192,7 +194,7 @@ class FrameCache:
         predictions: the detections, or None.
         max_frames: how many prepared frames to keep (a 640x480 frame is about 3 MB).
         point_budget: most points of a frame's cloud.
-        panel_width: width of the 2D panel images (smaller images are kept as they are).
+        panel_width: width of the 2D panel images (frames are resized to it).
     """
 
     def __init__(

@@ -3,8 +3,10 @@
 ``predict(index, frame)`` never runs the network: it returns the frame's cached detections, or
 queues the frame and returns a ``pending`` ``FramePredictions``; one worker thread loads the
 checkpoint and works through the queue (the frame in ``focus`` first), and ``on_ready`` callbacks
-say when a frame's detections are there. A checkpoint that does not load leaves the source in an
-error state (``error``) instead of raising, so the viewer keeps serving the frames.
+say when a frame's detections are there. Given the sequence (``run_ahead``), the worker also
+computes the frames nobody asked for yet, from the focus onwards, so that playback finds them
+ready and the viewer can show "k/N frames ready". A checkpoint that does not load leaves the
+source in an error state (``error``) instead of raising, so the viewer keeps serving the frames.
 
 Detections are cached cropped to their mask's box (NOCS as float16), per checkpoint, so that
 switching back to a checkpoint shows its frames at once and a long sequence stays small.
@@ -86,10 +88,11 @@ class ModelState:
         checkpoint: the checkpoint in use.
         loaded: the network is loaded.
         error: why the checkpoint does not load (one line), or None.
-        done: frames with detections cached for this checkpoint.
+        done: frames finished for this checkpoint (detections cached, or the frame is unreadable).
         queued: frames waiting for the network.
         running: the frame being computed, or None.
         last_frame_s: seconds the last frame took (network and fits).
+        total: frames of the sequence given to ``run_ahead`` (None: only asked-for frames run).
     """
 
     checkpoint: Path
@@ -99,6 +102,7 @@ class ModelState:
     queued: int
     running: int | None
     last_frame_s: float
+    total: int | None = None
 
 
 class ModelPredictions:
@@ -129,6 +133,10 @@ class ModelPredictions:
         self._queue: dict[int, Frame] = {}  # insertion order = request order
         self._focus: int | None = None
         self._running: int | None = None
+        self._running_checkpoint: Path | None = None
+        self._load_frame: Callable[[int], Frame] | None = None
+        self._total: int | None = None
+        self._unreadable: set[int] = set()
         self._last_frame_s = 0.0
         self._ready_callbacks: list[Callable[[int], None]] = []
         self._state_callbacks: list[Callable[[ModelState], None]] = []
@@ -157,8 +165,9 @@ class ModelPredictions:
 
         Called at once too, so that a checkpoint that failed before the callback was added is told.
         """
-        self._state_callbacks.append(callback)
-        callback(self.state())
+        with self._wake:
+            self._state_callbacks.append(callback)
+            callback(self._state_locked())
         return callback
 
     def state(self) -> ModelState:
@@ -167,9 +176,41 @@ class ModelPredictions:
 
     def _state_locked(self) -> ModelState:
         current = self._loaded_checkpoint == self.checkpoint
+        cached = self._cache.get(self.checkpoint, {})
+        done = len(cached) + len(self._unreadable - cached.keys())
         return ModelState(self.checkpoint, current and self._predictor is not None,
-                          self._error if current else None, len(self._cache.get(self.checkpoint, {})),
-                          len(self._queue), self._running, self._last_frame_s)
+                          self._error if current else None, done,
+                          len(self._queue), self._running, self._last_frame_s, self._total)
+
+    def run_ahead(self, load: Callable[[int], Frame], count: int) -> None:
+        """Compute all ``count`` frames in the background, ``load(index)`` giving each (``FrameSource.load``).
+
+        Asked-for frames still come first; the others follow from the focus onwards, wrapping
+        around. A frame that ``load`` cannot read counts as done (there is nothing to detect).
+        """
+        with self._wake:
+            self._load_frame, self._total = load, count
+            self._wake.notify_all()
+            self._emit(self._state_locked())
+
+    def is_ready(self, index: int) -> bool:
+        """Whether frame ``index`` needs no more waiting: its detections are cached, it is unreadable,
+        or the checkpoint does not load."""
+        with self._wake:
+            return (index in self._cache.get(self.checkpoint, {}) or index in self._unreadable
+                    or self.error is not None)
+
+    def _ahead_job(self) -> int | None:
+        """The next frame to compute unasked: the first not done from the focus onwards (None: all done)."""
+        if self._total is None or self._error is not None:
+            return None
+        cached = self._cache.get(self.checkpoint, {})
+        start = self._focus if self._focus is not None and 0 <= self._focus < self._total else 0
+        for k in range(self._total):
+            index = (start + k) % self._total
+            if index not in cached and index not in self._unreadable:
+                return index
+        return None
 
     def focus(self, index: int) -> None:
         """Compute frame ``index`` next when it is queued (the frame on screen)."""
@@ -188,13 +229,14 @@ class ModelPredictions:
                                         unposed=cached.unposed)
             if self.error is not None:
                 return None
+            if index == self._running and self._running_checkpoint == self.checkpoint:
+                return FramePredictions((), pending=True)  # being computed (e.g. run ahead): not twice
             self._queue.pop(index, None)
             self._queue[index] = frame
             while len(self._queue) > self.max_queued:
                 self._queue.pop(next(iter(self._queue)))
             self._wake.notify_all()
-            state = self._state_locked()
-        self._emit(state)
+            self._emit(self._state_locked())
         return FramePredictions((), pending=True)
 
     def set_checkpoint(self, checkpoint: str | Path) -> None:
@@ -203,14 +245,15 @@ class ModelPredictions:
             self.checkpoint = Path(checkpoint).resolve()
             self._queue.clear()
             self._wake.notify_all()
-            state = self._state_locked()
-        self._emit(state)
+            self._emit(self._state_locked())
 
     def wait_idle(self, timeout_s: float = 60.0) -> bool:
-        """Block until the checkpoint is loaded (or failed) and the queue is empty (tests, scripts)."""
+        """Block until the checkpoint is loaded (or failed), the queue is empty and, with ``run_ahead``,
+        every frame is done (tests, scripts)."""
         deadline = time.monotonic() + timeout_s
         with self._wake:
-            while not (self._loaded_checkpoint == self.checkpoint and not self._queue and self._running is None):
+            while not (self._loaded_checkpoint == self.checkpoint and not self._queue and self._running is None
+                       and self._ahead_job() is None):
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return False
@@ -226,29 +269,47 @@ class ModelPredictions:
         self._thread.join(timeout=30)
 
     def _emit(self, state: ModelState) -> None:
+        """Tell the state callbacks (called with the lock held, so that no older state overtakes a newer one)."""
         for callback in self._state_callbacks:
             callback(state)
 
     def _next_job(self) -> int | None:
+        """The focus when asked for; else the asked-for frame coming soonest after it (in request order
+        without a sequence); else the next frame nobody asked for (``run_ahead``)."""
         if self._focus in self._queue:
             return self._focus
-        return next(iter(self._queue), None)
+        if self._queue:
+            if self._total is None or self._focus is None:
+                return next(iter(self._queue))
+            return min(self._queue, key=lambda i: (i - self._focus) % self._total)
+        return self._ahead_job()
 
     def _work(self) -> None:
         while True:
             with self._wake:
                 self._wake.wait_for(lambda: self._stopped or self._loaded_checkpoint != self.checkpoint
-                                    or (self._queue and self._error is None))
+                                    or (self._error is None and (self._queue or self._ahead_job() is not None)))
                 if self._stopped:
                     return
                 checkpoint = self.checkpoint
                 needs_load = self._loaded_checkpoint != checkpoint
                 index = None if needs_load else self._next_job()
-                frame = None if index is None else self._queue.pop(index)
-                self._running = index
+                frame = None if index is None else self._queue.pop(index, None)
+                load = self._load_frame
+                self._running, self._running_checkpoint = index, checkpoint
             if needs_load:
                 self._load_checkpoint(checkpoint)
                 continue
+            if frame is None:  # a frame nobody asked for yet: read it here
+                try:
+                    frame = load(index)
+                except Exception:  # noqa: BLE001 - an unreadable frame has nothing to detect; the viewer says why
+                    with self._wake:
+                        self._unreadable.add(index)
+                        self._running = None
+                        self._wake.notify_all()
+                        self._emit(self._state_locked())
+                    continue
             start = time.perf_counter()
             try:
                 detections = self._predictor.predict(frame.rgb, frame.depth_m, frame.intrinsics)
@@ -266,11 +327,11 @@ class ModelPredictions:
             with self._wake:
                 self._running = None
                 self._wake.notify_all()
-                state = self._state_locked()
-            self._emit(state)
+                self._emit(self._state_locked())
 
     def _load_checkpoint(self, checkpoint: Path) -> None:
-        self._emit(self.state())
+        with self._wake:
+            self._emit(self._state_locked())
         try:
             load = self._load
             if load is None:
@@ -288,8 +349,7 @@ class ModelPredictions:
             if error is not None:
                 self._queue.clear()
             self._wake.notify_all()
-            state = self._state_locked()
-        self._emit(state)
+            self._emit(self._state_locked())
 
     def _crop(self, frame: Frame, detections) -> _FrameDetections:
         detections = sorted(detections, key=lambda d: -d.score)[: self.max_detections]

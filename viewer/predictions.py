@@ -136,7 +136,7 @@ class ResultsPredictions:
     def __init__(self, results_dir: str | Path, frame_ids: list[str]):
         from nocs_studio.io.results import load_results_dir
 
-        self.name = f"`{Path(results_dir).name}`"
+        self.name = f"results `{Path(results_dir).name}`"
         results = load_results_dir(results_dir)
         self.matched = match_results_to_frames(results, frame_ids)
         self.unmatched = len(results) - len(self.matched)

@@ -17,18 +17,29 @@ import numpy as np
 import viser
 import viser.transforms as vtf
 
-from nocs_studio.categories import CLASS_COLORS, CLASS_NAMES
+from nocs_studio.categories import CLASS_COLORS
 from nocs_studio.geometry import BOX_EDGES, ObjectPose, posed_box_corners, transform_points
 from nocs_studio.overlays import AXIS_COLORS
 
 from .display import DisplayOptions, shown_detections, shown_ground_truth
 from .frame_cache import PreparedFrame
+from .label_layout import label_text, place_labels
 
 GT_COLOR = (25, 25, 25)
 """GT boxes in 3D: thin near-black lines, unlike any class colour, visible on the white background."""
 SELECTED_COLOR = (255, 230, 0)
 _CAMERA_TO_Z_UP = vtf.SO3.from_x_radians(-math.pi / 2).wxyz
 """OpenCV camera axes (y down, z forward) shown with z up and the view along +y."""
+VIEW_FOV_RAD = math.radians(60.0)
+"""Vertical field of view of the 3D view at start."""
+LABEL_FONT_SCALE = 0.8
+"""viser's ``font_screen_scale`` of the box labels: 12 * 0.8 CSS px text whatever the distance."""
+_LABEL_EM_PX = 12.0 * LABEL_FONT_SCALE
+_VIEW_HEIGHT_PX = 800.0
+"""The 3D view's height the label layout assumes (a 1280x800 window); taller views only add room."""
+_LABEL_MARGIN = 1.4
+"""Labels are laid out this much larger than estimated: the start view sits behind the frame's
+camera, where the same offsets look smaller, and fonts differ in width."""
 
 
 def line_color(rgb) -> np.ndarray:
@@ -40,6 +51,50 @@ def line_color(rgb) -> np.ndarray:
     c = np.asarray(rgb, dtype=np.float64) / 255.0
     linear = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
     return np.round(linear * 255.0).astype(np.uint8)
+
+
+def label_sizes_norm(texts: list[str]) -> np.ndarray:
+    """(N, 2) estimated widths and heights of viser box labels, in normalised image units (tan of the
+    angle) of the start view: about 0.6 em a character plus viser's background padding."""
+    focal_px = (_VIEW_HEIGHT_PX / 2.0) / math.tan(VIEW_FOV_RAD / 2.0)
+    sizes = [((0.6 * len(t) + 0.6) * _LABEL_EM_PX, 1.6 * _LABEL_EM_PX) for t in texts]
+    return _LABEL_MARGIN * np.array(sizes, dtype=np.float64).reshape(-1, 2) / focal_px
+
+
+def scene_label_positions(boxes: list[tuple[np.ndarray, np.ndarray]], texts: list[str]) -> list[np.ndarray | None]:
+    """Camera-frame positions for box labels (bottom-left anchored) that do not overlap as seen
+    from the frame's camera, or None for a label left out.
+
+    Each label belongs above the top-left of its box as the camera sees it, at the depth of the
+    box's centre; the layout runs in normalised image coordinates (x / z, y / z), where viser's
+    constant-size labels have a size independent of depth. Give the boxes best first.
+
+    Args:
+        boxes: per label, its box's ``(rt, extents)``.
+        texts: the labels' texts.
+    """
+    anchors, depths, keep = [], [], []
+    for rt, extents in boxes:
+        corners = posed_box_corners(rt, extents)
+        depth = float(rt[2, 3])
+        if np.any(corners[:, 2] <= 1e-6) or depth <= 1e-6:
+            keep.append(False)  # partly behind the camera: no image position to start from
+            continue
+        normalised = corners[:, :2] / corners[:, 2:3]
+        anchors.append(normalised.min(axis=0))
+        depths.append(depth)
+        keep.append(True)
+    kept_texts = [t for t, k in zip(texts, keep) if k]
+    rects = iter(place_labels(np.array(anchors).reshape(-1, 2), label_sizes_norm(kept_texts)))
+    depth_of = iter(depths)
+    positions: list[np.ndarray | None] = []
+    for k in keep:
+        if not k:
+            positions.append(None)
+            continue
+        rect, depth = next(rects), next(depth_of)
+        positions.append(None if rect is None else np.array([rect[0] * depth, rect[3] * depth, depth]))
+    return positions
 
 
 def box_segments(rt: np.ndarray, extents: np.ndarray, color, *, axes: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -131,7 +186,7 @@ class ScenePanel:
                                              np.zeros((15, 2, 3), np.uint8), thickness=3, thickness_units="screen")
 
     def _make_label(self, slot: int):
-        return self._scene.add_label(f"/scene/camera/det_{slot}_label", "", font_screen_scale=0.8,
+        return self._scene.add_label(f"/scene/camera/det_{slot}_label", "", font_screen_scale=LABEL_FONT_SCALE,
                                      anchor="bottom-left")
 
     def _make_gt_box(self, slot: int):
@@ -195,17 +250,46 @@ class ScenePanel:
         self._frustum.visible = on
 
     def _frame_view(self, prepared: PreparedFrame) -> None:
-        """Start new clients just behind and above the first readable frame's camera, looking at its middle."""
-        depth = float(np.median(prepared.points[:, 2])) if len(prepared.points) else 1.0
+        """Start new clients behind and above the first readable frame's camera, looking at its objects.
+
+        The objects' middle is the GT boxes' mean centre when the frame has GT, else the cloud's
+        median point; the view backs off by a third of its depth, so that what the frame's camera
+        sees (a wider angle than the start view's) stays in view.
+        """
+        if prepared.gt is not None and len(prepared.gt):
+            target = np.asarray(prepared.gt.rts)[:, :3, 3].mean(axis=0)
+        elif len(prepared.points):
+            target = np.median(prepared.points, axis=0).astype(np.float64)
+        else:
+            target = np.array([0.0, 0.0, 1.0])
+        depth = max(float(target[2]), 0.1)
         to_scene = vtf.SE3.from_rotation(vtf.SO3(_CAMERA_TO_Z_UP))
         if self._camera_to_world is not None:
             to_scene = to_scene @ vtf.SE3.from_matrix(self._camera_to_world[prepared.index])
         camera = self._server.initial_camera
-        camera.position = to_scene.apply(np.array([0.0, -0.12 * depth, -0.1 * depth]))
-        camera.look_at = to_scene.apply(np.array([0.0, 0.0, 0.65 * depth]))
+        camera.position = to_scene.apply(np.array([0.0, -0.3 * depth, -0.35 * depth]))
+        camera.look_at = to_scene.apply(target)
         camera.up = (0.0, 0.0, 1.0)
+        camera.fov = VIEW_FOV_RAD
         camera.near = 0.01
         self._framed = True
+
+    def _set_labels(self, prepared: PreparedFrame, dets: list[int], selected: int | None) -> None:
+        """Label slot k names detection ``dets[k]``; the layout goes selection first, then by score."""
+        objects = prepared.predictions.objects
+        order = sorted(range(len(dets)), key=lambda k: (dets[k] != selected, -objects[dets[k]].score))
+        texts = [label_text(objects[dets[k]].class_id, objects[dets[k]].score) for k in order]
+        positions = scene_label_positions([(objects[dets[k]].rt, objects[dets[k]].extents) for k in order], texts)
+        for k, text, position in zip(order, texts, positions):
+            label = self._labels[k]
+            label.visible = position is not None
+            if position is not None:
+                label.position = position
+                label.text = text
+
+    def label_texts(self) -> list[str]:
+        """Texts of the visible box labels, for tests and debugging."""
+        return [h.text for h in self._labels if h.visible]
 
     def update(self, prepared: PreparedFrame, options: DisplayOptions) -> None:
         """Show ``prepared`` as ``options`` ask (an unreadable frame hides the frame's content)."""
@@ -236,10 +320,8 @@ class ScenePanel:
             handle = self._boxes[k]
             handle.points, handle.colors = segments, colors
             handle.thickness = 6 if selected else 3
-            if "labels" in layers:
-                top = posed_box_corners(obj.rt, obj.extents)[0]
-                self._labels[k].position = top
-                self._labels[k].text = f"{CLASS_NAMES[obj.class_id]} {obj.score:.2f}"
+        if dets and "labels" in layers:
+            self._set_labels(prepared, dets, options.selected)
 
         self._set_object_clouds(prepared, dets, layers)
 

@@ -3,6 +3,12 @@
 Chromium is started by us (Playwright's own launch adds flags that break it here) and skipped
 with a reason when it or playwright is missing. viser internals used by the tests live in
 ``scene_node_exists`` only, so a viser upgrade changes one place.
+
+Waits are on the app's state rather than short fixed timeouts: the server's list of clients, a
+DOM condition polled every 50 ms (the default animation-frame polling stalls headless), or a
+Python-side predicate (``polling.wait_until``). Each ends as soon as its condition holds, so the
+deadline (``polling.DEADLINE_S``) is generous: on a loaded machine the first page load and its
+shaders take minutes.
 """
 
 from __future__ import annotations
@@ -14,6 +20,8 @@ import tempfile
 import time
 
 import pytest
+
+from polling import DEADLINE_S, open_viewer, wait_for_text  # tests/e2e/polling.py
 
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -77,27 +85,27 @@ def shared_tab(browser, viewer_app):
     """One tab on the viewer for all tests (each new tab costs seconds of shader compiling)."""
     tab = browser.contexts[0].new_page()
     tab.set_viewport_size({"width": 1280, "height": 800})
-    tab.goto(viewer_app.url)
-    tab.get_by_role("button", name="Play").wait_for(timeout=20_000)
+    open_viewer(tab, viewer_app)
     yield tab
     tab.close()
 
 
 @pytest.fixture()
 def page(shared_tab, viewer_app):
-    """The shared tab with the app back on frame 0, nothing selected, the layers as at start."""
+    """The shared tab with the app back on frame 0, nothing selected, the layers and threshold as at start."""
     viewer_app.controls.set_playing(False)
-    from viewer.display import LAYERS_OFF_AT_START
+    from viewer.display import DEFAULT_SCORE_THRESHOLD, LAYERS_OFF_AT_START
 
     for name, box in viewer_app.controls.layers.items():
         box.value = name not in LAYERS_OFF_AT_START
+    viewer_app.controls.score.value = DEFAULT_SCORE_THRESHOLD
     viewer_app.show_frame(0)
     viewer_app.select(None)
-    shared_tab.get_by_text("scene_1/0000").first.wait_for(timeout=10_000)
+    wait_for_text(shared_tab, "scene_1/0000")
     return shared_tab
 
 
-def scene_node_exists(page, name: str, *, timeout_ms: int = 20_000) -> None:
+def scene_node_exists(page, name: str, *, timeout_ms: float = DEADLINE_S * 1000) -> None:
     """Wait until the client has mounted the scene node ``name`` (viser-internal lookup)."""
     page.wait_for_function(
         "(name) => !!window.__viserMutable?.nodeRefFromName?.[name]", arg=name, polling=50, timeout=timeout_ms)

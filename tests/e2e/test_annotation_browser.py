@@ -15,12 +15,12 @@ from annotate.sequence_eval import _interior_pixel, truth_objects
 from nocs_studio.categories import MUG
 from nocs_studio.geometry import backproject, transform_points
 from nocs_studio.io.dataset import open_nocs_dataset, open_nocs_sequence
-from polling import wait_until  # tests/e2e/polling.py
+from polling import DEADLINE_S, open_viewer, wait_for_text, wait_until  # tests/e2e/polling.py
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
-def _wait(predicate, timeout_s=20.0):
+def _wait(predicate, timeout_s=DEADLINE_S):
     return wait_until(predicate, timeout_s)
 
 
@@ -59,8 +59,7 @@ def test_click_refine_export_then_train(browser, annotation, wait_for_node, tmp_
     tab = browser.contexts[0].new_page()
     try:
         tab.set_viewport_size({"width": 1280, "height": 800})
-        tab.goto(app.url)
-        tab.get_by_role("button", name="Add by click").wait_for(timeout=20_000)
+        open_viewer(tab, app, buttons=("Add by click",))
         wait_for_node(tab, "/annotation/points")
         tab.screenshot()  # warm-up: the first draw waits for the shaders
         assert _wait(lambda: len(app.server.get_clients()) > 0)
@@ -80,18 +79,18 @@ def test_click_refine_export_then_train(browser, annotation, wait_for_node, tmp_
         x, y, width = _screen_pixel(app, world)
         assert 0 < x < width - 420 and 0 < y < 800, (x, y)  # on the canvas, left of the control panel
         tab.mouse.click(x, y)
-        assert _wait(lambda: len(app.store.labels.objects) == 1, timeout_s=60), app.message
+        assert _wait(lambda: len(app.store.labels.objects) == 1), app.message
         oid = next(iter(app.store.labels.objects))
         label = app.store.labels.objects[oid]
         assert label.class_id == MUG and np.linalg.norm(label.world_pose[:3, 3] - mug.world_pose[:3, 3]) < 0.015
-        tab.get_by_text(f"added {oid}").first.wait_for(timeout=20_000)
+        wait_for_text(tab, f"added {oid}")
         wait_for_node(tab, "/annotation/obj_0")
 
         # refine the selected object, then export to a folder typed into the page
         version = app.store.version
         tab.get_by_role("button", name="Refine").click()
-        assert _wait(lambda: app.store.version > version, timeout_s=60), app.message
-        tab.get_by_text(f"refined {oid}").first.wait_for(timeout=20_000)
+        assert _wait(lambda: app.store.version > version), app.message
+        wait_for_text(tab, f"refined {oid}")
         out = tmp_path / "exported"
         # viser's text inputs carry no accessible name: the input in the row of the label
         folder_input = tab.get_by_text("Export folder", exact=True).locator("xpath=../../..").locator("input")
@@ -100,7 +99,7 @@ def test_click_refine_export_then_train(browser, annotation, wait_for_node, tmp_
         folder_input.press("Enter")
         assert _wait(lambda: app.export_panel.folder.value == str(out))
         tab.get_by_role("button", name="Export").click()
-        tab.get_by_text("exported 8 frames, 1 objects").first.wait_for(timeout=60_000)
+        wait_for_text(tab, "exported 8 frames, 1 objects")
     finally:
         tab.close()
 

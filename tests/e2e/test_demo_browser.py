@@ -1,5 +1,6 @@
 """``nocs-studio demo`` in-process, in headless Chromium: it builds the cached sequence, serves it
-with the given checkpoint, prints the URL, the model's boxes reach the page, and Ctrl-C stops it."""
+with the given checkpoint, prints the URL, the model's progress and boxes reach the page, and
+Ctrl-C stops it."""
 
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ import threading
 import time
 
 import pytest
+
+from polling import DEADLINE_S, open_viewer, wait_for_text, wait_until  # tests/e2e/polling.py
 
 pytestmark = pytest.mark.browser
 
@@ -34,10 +37,19 @@ def _wait_for_url(capsys, thread: threading.Thread, timeout_s: float) -> str:
 def test_demo_serves_the_sequence_with_the_model_and_stops_on_ctrl_c(browser, tmp_path, monkeypatch, capsys,
                                                                       wait_for_node):
     torch = pytest.importorskip("torch")
+    import viewer.app
     from nocs_studio import demo
     from nocs_studio.cli import main
     from nocs_studio.model import build_model, save_checkpoint
 
+    apps = []
+
+    class RecordedApp(viewer.app.App):  # the app the command builds, to wait on its state
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            apps.append(self)
+
+    monkeypatch.setattr(viewer.app, "App", RecordedApp)
     monkeypatch.setattr(demo, "DEMO_SCALE", 0.25)  # the demo's recipe at 160x120
     torch.manual_seed(0)
     checkpoint = tmp_path / "tiny.pt"  # random weights that detect anything: the plumbing is the point
@@ -51,17 +63,22 @@ def test_demo_serves_the_sequence_with_the_model_and_stops_on_ctrl_c(browser, tm
     tab = None
     try:
         url = _wait_for_url(capsys, thread, timeout_s=600)
+        (app,) = apps
+        assert app.url == url
         tab = browser.contexts[0].new_page()
         tab.set_viewport_size({"width": 1280, "height": 800})
-        tab.goto(url)
-        tab.get_by_role("button", name="Play").wait_for(timeout=20_000)
-        tab.get_by_text("scene_1/0000").first.wait_for(timeout=10_000)
+        open_viewer(tab, app)
+        wait_for_text(tab, "scene_1/0000")
         for name in ("/scene/trajectory", "/scene/camera/gt_0"):  # the sequence's poses and GT were found
             wait_for_node(tab, name)
-        # The checkpoint runs in the background and its boxes reach the browser.
-        wait_for_node(tab, "/scene/camera/det_0", timeout_ms=120_000)
+        # The checkpoint runs over both frames in the background; its progress and boxes reach the browser.
+        assert wait_until(lambda: app.predictions.state().done == 2, DEADLINE_S)
+        wait_for_text(tab, "2/2 frames ready")
+        assert app.controls.score.value == pytest.approx(0.5)  # the default; random weights score lower
+        app.controls.score.value = 0.0
+        wait_for_node(tab, "/scene/camera/det_0")
         wait_for_node(tab, "/scene/camera/det_0_shape")
-        tab.get_by_text("tiny.pt").first.wait_for(timeout=10_000)  # the Model panel names the checkpoint
+        wait_for_text(tab, "tiny.pt")  # the Model panel names the checkpoint
     finally:
         if tab is not None:
             tab.close()
