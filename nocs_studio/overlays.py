@@ -195,13 +195,42 @@ def detections_overlay(
             draw_posed_box(image, detection.pose.rt, detection.pose.extents, intrinsics, color=color, thickness=1)
         x1, y1, x2, y2 = (int(round(v)) for v in np.asarray(detection.box_xyxy))
         cv2.rectangle(image, (x1, y1), (x2, y2), color, 2, cv2.LINE_AA)
-    font, scale, weight = cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1
-    for detection in shown:
+    draw_detection_labels(image, shown, intrinsics)
+    return image
+
+
+LABEL_FONT = cv2.FONT_HERSHEY_SIMPLEX
+LABEL_SCALE = 0.45
+LABEL_PAD = 2
+
+
+def readable_text_color(background) -> tuple[int, int, int]:
+    """Black or white, whichever reads better on ``background`` (RGB)."""
+    r, g, b = background
+    return (0, 0, 0) if 0.299 * r + 0.587 * g + 0.114 * b > 140 else (255, 255, 255)
+
+
+def draw_detection_labels(image: np.ndarray, detections, intrinsics: Intrinsics) -> np.ndarray:
+    """``class score`` labels above the detections' 2D boxes, in the given order (best first), none
+    overlapping another (``label_layout.place_labels``; one without a free place is left out)."""
+    from .categories import CLASS_COLORS
+    from .label_layout import label_text, place_labels
+
+    texts = [label_text(d.class_id, d.score) for d in detections]
+    sizes = []
+    for text in texts:
+        (w, h), baseline = cv2.getTextSize(text, LABEL_FONT, LABEL_SCALE, 1)
+        sizes.append((w + 2 * LABEL_PAD, h + baseline + 2 * LABEL_PAD))
+    anchors = [np.asarray(d.box_xyxy, np.float64)[:2] for d in detections]
+    rects = place_labels(np.array(anchors).reshape(-1, 2), np.array(sizes).reshape(-1, 2),
+                         bounds=(0, 0, intrinsics.width, intrinsics.height), gap=1)
+    for detection, text, rect in zip(detections, texts, rects):
+        if rect is None:
+            continue
+        x0, y0, x1, y1 = (int(round(v)) for v in rect)
         color = CLASS_COLORS.get(detection.class_id, (200, 200, 200))
-        text = f"{CLASS_NAMES[detection.class_id]} {detection.score:.2f}"
-        (w, h), base = cv2.getTextSize(text, font, scale, weight)
-        x1, y1 = (int(round(v)) for v in np.asarray(detection.box_xyxy)[:2])
-        y = y1 - 3 if y1 - h - 6 >= 0 else y1 + h + 3
-        cv2.rectangle(image, (x1, y - h - 2), (x1 + w + 2, y + base - 1), (0, 0, 0), -1)
-        cv2.putText(image, text, (x1 + 1, y - 1), font, scale, color, weight, cv2.LINE_AA)
+        cv2.rectangle(image, (x0, y0), (x1 - 1, y1 - 1), color, thickness=-1)
+        (_, h), _ = cv2.getTextSize(text, LABEL_FONT, LABEL_SCALE, 1)
+        cv2.putText(image, text, (x0 + LABEL_PAD, y0 + LABEL_PAD + h), LABEL_FONT, LABEL_SCALE,
+                    readable_text_color(color), 1, cv2.LINE_AA)
     return image

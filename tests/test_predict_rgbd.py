@@ -98,9 +98,10 @@ def test_predict_on_an_rgbd_folder_writes_the_documented_json_with_the_shipped_m
         assert image.shape == (240, 320, 3)
         for det in read_frame_detections(path)["detections"]:
             if det["score"] >= 0.5:
-                x1, y1, x2, y2 = (int(round(v)) for v in det["box_xyxy"])
-                edge = image[min(y2, 239), x1 + 2:x2 - 2].astype(int)  # the bottom edge, clear of the label
-                assert np.median(np.abs(edge - CLASS_COLORS[det["class_id"]]).max(axis=1)) < 60
+                x1, y1, x2, y2 = (min(int(round(v)), hi) for v, hi in zip(det["box_xyxy"], (319, 239, 319, 239)))
+                edges = [image[y2, x1 + 2:x2 - 2], image[y1 + 2:y2 - 2, x1], image[y1 + 2:y2 - 2, x2]]
+                off = [np.median(np.abs(e.astype(int) - CLASS_COLORS[det["class_id"]]).max(axis=1)) for e in edges]
+                assert min(off) < 60, off  # labels and other boxes may cover an edge, not all three
 
 
 def _yxyx(xyxy):

@@ -15,7 +15,7 @@ from viewer.box_scene import write_box_scene
 from viewer.display import DisplayOptions
 from viewer.frame_cache import PreparedFrame
 from viewer.image_panel import boxes_image, detection_labels
-from viewer.label_layout import label_text, overlaps, place_labels
+from nocs_studio.label_layout import label_text, overlaps, place_labels
 from viewer.predictions import FramePredictions, PredictedObject
 from viewer.scene_panel import label_sizes_norm
 

@@ -9,11 +9,11 @@ import viser
 
 from nocs_studio.categories import CLASS_COLORS
 from nocs_studio.geometry import posed_box_corners, project
-from nocs_studio.overlays import draw_posed_box, nocs_error_to_rgb
+from nocs_studio.label_layout import label_text, place_labels
+from nocs_studio.overlays import draw_posed_box, nocs_error_to_rgb, readable_text_color
 
 from .display import DisplayOptions, shown_detections, shown_ground_truth
 from .frame_cache import PreparedFrame
-from .label_layout import label_text, place_labels
 from .scene_panel import SELECTED_COLOR
 
 GT_IMAGE_COLOR = (255, 255, 255)
@@ -22,12 +22,6 @@ LABEL_FONT = cv2.FONT_HERSHEY_SIMPLEX
 LABEL_SCALE = 0.4
 LABEL_PAD = 2
 """Pixels of background around a label's text."""
-
-
-def _text_color(background) -> tuple[int, int, int]:
-    """Black or white, whichever reads better on ``background``."""
-    r, g, b = background
-    return (0, 0, 0) if 0.299 * r + 0.587 * g + 0.114 * b > 140 else (255, 255, 255)
 
 
 def detection_labels(prepared: PreparedFrame, options: DisplayOptions) -> list[tuple[int, str, tuple]]:
@@ -68,7 +62,7 @@ def draw_labels(image: np.ndarray, prepared: PreparedFrame, labels: list[tuple[i
         cv2.rectangle(image, (x0, y0), (x1 - 1, y1 - 1), color, thickness=-1)
         (_, h), baseline = cv2.getTextSize(text, LABEL_FONT, LABEL_SCALE, 1)
         cv2.putText(image, text, (x0 + LABEL_PAD, y0 + LABEL_PAD + h), LABEL_FONT, LABEL_SCALE,
-                    _text_color(color), 1, cv2.LINE_AA)
+                    readable_text_color(color), 1, cv2.LINE_AA)
     return image
 
 

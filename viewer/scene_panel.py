@@ -19,11 +19,11 @@ import viser.transforms as vtf
 
 from nocs_studio.categories import CLASS_COLORS
 from nocs_studio.geometry import BOX_EDGES, ObjectPose, posed_box_corners, transform_points
+from nocs_studio.label_layout import label_text, place_labels
 from nocs_studio.overlays import AXIS_COLORS
 
 from .display import DisplayOptions, shown_detections, shown_ground_truth
 from .frame_cache import PreparedFrame
-from .label_layout import label_text, place_labels
 
 GT_COLOR = (25, 25, 25)
 """GT boxes in 3D: thin near-black lines, unlike any class colour, visible on the white background."""
