@@ -37,8 +37,9 @@ def _depth_colors(depth_m: np.ndarray) -> np.ndarray:
 def write_preview(split_dir: str | Path, path: str | Path, *, frames: int = 4, tile_width: int = 320) -> Path:
     """Write a contact sheet of ``frames`` frames spread evenly over a generated split folder.
 
-    Each row is RGB | NOCS map | mask (class colours) | depth (the frame's, i.e. composed),
-    loaded with the project's reader, so the sheet also proves the files read back.
+    A title bar names the columns; each row is RGB | NOCS map | mask (class colours) | depth (the
+    frame's, i.e. composed), loaded with the project's reader, so the sheet also proves the files
+    read back.
     """
     import cv2
 
@@ -58,5 +59,20 @@ def write_preview(split_dir: str | Path, path: str | Path, *, frames: int = 4, t
     if not rows:
         raise ValueError(f"no frames in {split_dir}")
     path = Path(path)
-    write_color(path, np.vstack(rows))
+    write_color(path, np.vstack([_title_bar(tile_width), *rows]))
     return path
+
+
+COLUMN_TITLES = ("RGB", "NOCS map", "mask (class colours)", "depth")
+
+
+def _title_bar(tile_width: int, height: int = 24) -> np.ndarray:
+    """A white bar with each column's title centred over it."""
+    import cv2
+
+    bar = np.full((height, tile_width * len(COLUMN_TITLES), 3), 255, np.uint8)
+    for k, title in enumerate(COLUMN_TITLES):
+        (w, h), _ = cv2.getTextSize(title, cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1)
+        x = k * tile_width + max(0, (tile_width - w) // 2)
+        cv2.putText(bar, title, (x, (height + h) // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    return bar
