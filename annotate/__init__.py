@@ -17,6 +17,8 @@ Public names are re-exported here; the implementation lives in small modules:
 - ``render_labels``: per-frame instance masks, NOCS maps, handle visibility (one raycast scene);
 - ``propagate``: the labels' world poses into every frame (per-frame overrides included);
 - ``export``: the REAL275 layout (and BOP), written whole or not at all;
+- ``open_frames``: what a project labels: a REAL275 or RGB-D folder as a sequence, or one frame of it;
+- ``click_region``: a single frame's clicked object, split from touching neighbours at depth jumps;
 - ``session``: a sequence, its project and reconstruction, and the engine's actions (the CLI's and UI's);
 - ``init_from_model``: the predictor's detections on a keyframe as proposed objects in the world;
 - ``quality``: per-frame review measures (depth residual, mask vs depth segment, reprojection) and flags;
@@ -32,9 +34,11 @@ from __future__ import annotations
 
 from .export import ExportSummary, export_real275
 from .init_from_model import ObjectProposal, propose_objects
+from .click_region import RegionSettings, single_frame_object_index
 from .init_objects import BoxInit, InitError, click_to_world, init_box_from_click
 from .labels import FRAME_STATUSES, OBJECT_STATUSES, SCHEMA_VERSION, LabelEditError, Labels, ObjectLabel
 from .object_model import ObjectModel, category_template, load_scan
+from .open_frames import OpenedFrames, default_project_dir, open_frames
 from .propagate import label_objects, propagate
 from .quality import QualityThresholds, ReviewReport, measure_frames, review_frames
 from .reconstruct import Reconstruction, reconstruct
@@ -87,4 +91,9 @@ __all__ = [
     "review_frames",
     "RetrainJob",
     "RetrainProgress",
+    "OpenedFrames",
+    "default_project_dir",
+    "open_frames",
+    "RegionSettings",
+    "single_frame_object_index",
 ]

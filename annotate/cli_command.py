@@ -35,6 +35,18 @@ def _progress_bar(description: str):
     return update
 
 
+def _click_frame(session, name: str) -> int:
+    """The index of ``--click``'s FRAME: an index into the session's frames or a frame's name."""
+    ids = session.sequence.frame_ids
+    names = [f.rpartition("/")[2] for f in ids]
+    if name in ids or name in names:
+        return ids.index(name) if name in ids else names.index(name)
+    if name.lstrip("-").isdigit() and 0 <= int(name) < len(ids):
+        return int(name)
+    raise NocsError(f"--click FRAME must be an index in 0..{len(ids) - 1} or a frame name "
+                    f"({', '.join(names[:4])}{', ...' if len(names) > 4 else ''}), got {name!r}")
+
+
 def run_annotate_command(args: argparse.Namespace) -> int:
     """Open the sequence and project, apply ``--click``, print the state as JSON, ``--export``."""
     from .init_objects import InitError
@@ -53,20 +65,23 @@ def run_annotate_command(args: argparse.Namespace) -> int:
     if args.click:
         frame, u, v, name = args.click
         try:
-            click = (int(frame), float(u), float(v), _class_id(name))
+            click = (frame, float(u), float(v), _class_id(name))
         except ValueError as error:
-            raise NocsError(f"--click FRAME U V CLASS: FRAME is an integer and U V are numbers ({error})") from None
+            raise NocsError(f"--click FRAME U V CLASS: U V are numbers ({error})") from None
     with AnnotationSession.open(args.sequence, project_dir=args.project, track=args.track,
-                                progress=_progress_bar("reconstruct")) as session:
+                                frame=getattr(args, "frame", None), progress=_progress_bar("reconstruct")) as session:
         for index, problem in sorted(session.depth_problems.items()):
             print(f"warning: frame {index} has no depth ({problem}): not fused; exported with empty depth",
                   file=sys.stderr)
         for warning in session.store.warnings:  # a rebuilt snapshot, a cut-off last line, a read-only project
             print(f"warning: {warning}", file=sys.stderr)
+        tracked = session.reconstruction.quality.tracked
+        if session.reconstruction.pose_source == "odometry" and tracked.sum() < 0.5 * len(tracked):
+            print(f"warning: the camera was tracked in {int(tracked.sum())} of {len(tracked)} frames: if these are "
+                  "unrelated captures, label them one by one (--frame NAME)", file=sys.stderr)
         if click is not None:
-            frame, u, v, class_id = click
-            if not 0 <= frame < len(session.sequence):
-                raise NocsError(f"--click FRAME must be in 0..{len(session.sequence) - 1}, got {frame}")
+            name, u, v, class_id = click
+            frame = _click_frame(session, name)
             try:
                 object_id, result = session.add_object_from_click(frame, u, v, class_id=class_id, mesh_path=args.mesh,
                                                                   instance_name=args.name)

@@ -3,7 +3,8 @@
 The layout is the public real data's, so ``nocs_studio.io.dataset.open_nocs_dataset`` and training
 read it as they read REAL275::
 
-    OUT/real/<split>/scene_<n>/<%04d>_{color,depth,mask,coord}.png, <%04d>_meta.txt, poses.txt
+    OUT/real/<split>/scene_<n>/<%04d>_{color,depth,mask,coord}.png, <%04d>_meta.txt, poses.txt,
+        intrinsics.json (the frames' camera: the reader uses it instead of REAL275's)
     OUT/gts/real_<split>/results_real_<split>_scene_<n>_<%04d>.pkl
     OUT/obj_models/real_<split>/<name>.obj (metres, canonical), <name>.txt (metric extents)
     OUT/bop/<split>/<%06d scene>/{scene_gt.json, scene_camera.json, mask_visib/<%06d>_<%06d>.png}  (``bop=True``)
@@ -31,7 +32,7 @@ from nocs_studio.errors import DataError
 from nocs_studio.frames import Sequence
 from nocs_studio.io.atomic import atomic_write_bytes, atomic_write_text, deferred_sync
 from nocs_studio.io.camera_poses import POSES_FILE, write_camera_poses
-from nocs_studio.io.dataset import FrameFiles
+from nocs_studio.io.dataset import FOLDER_INTRINSICS, FrameFiles
 from nocs_studio.io.gt_pickles import FrameGroundTruth, gt_pickle_name, write_gt_pickle
 from nocs_studio.io.meta import MetaLine
 from nocs_studio.io.nocs_files import write_color, write_coord, write_depth, write_mask, write_meta
@@ -179,6 +180,8 @@ def export_real275(
         folder.mkdir(parents=True)
         _write_models(temporary, split, objects)
         write_camera_poses(folder / POSES_FILE, camera_to_world)
+        k = sequence[0].intrinsics
+        atomic_write_text(folder / FOLDER_INTRINSICS, json.dumps({"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy}))
         bop_writer = _BopWriter(temporary / "bop" / split / f"{scene:06d}", objects) if bop else None
         meta = [MetaLine(o.instance_id, o.class_id, model_id=o.name) for o in objects]
         visible = np.zeros(len(objects), dtype=int)
@@ -209,7 +212,7 @@ def export_real275(
         if bop_writer is not None:
             bop_writer.close()
         record = {"format": "nocs-studio annotation export", "version": 1, "split": split, "scene": scene,
-                  "frames": total, "objects": [{"instance_id": o.instance_id, "class_id": o.class_id,
+                  "frames": total, "frame_ids": list(sequence.frame_ids), "objects": [{"instance_id": o.instance_id, "class_id": o.class_id,
                                                 "name": o.name, "model": o.model.source} for o in objects]}
         atomic_write_text(temporary / EXPORT_MARKER, json.dumps(record, indent=1))
         _replace_folder(temporary, out)

@@ -58,19 +58,35 @@ def click_to_world(
     camera_to_world: np.ndarray,
     *,
     window: int = 5,
+    reach: int = 12,
+    nearest: int = 9,
 ) -> np.ndarray:
     """The world point under pixel (u, v) of a frame: the median valid depth in a small window.
+
+    A click into a hole of the depth (a dark or shiny surface a real sensor misses) takes the
+    depth of the ``nearest`` measured pixels within ``reach`` pixels instead: they most likely lie
+    on the clicked object, which segmentation then finds whole.
 
     Raises:
         InitError: no valid depth around the pixel.
     """
     h, w = depth_m.shape
     col, row = int(round(u)), int(round(v))
+    if not (0 <= col < w and 0 <= row < h):
+        raise InitError(f"pixel ({u:.0f}, {v:.0f}) is outside the {w}x{h} image")
     half = window // 2
     patch = depth_m[max(0, row - half): row + half + 1, max(0, col - half): col + half + 1]
     valid = patch[np.isfinite(patch) & (patch > 0)]
-    if not (0 <= col < w and 0 <= row < h) or valid.size == 0:
-        raise InitError(f"no depth at pixel ({u:.0f}, {v:.0f}): click on a surface the camera measured")
+    if valid.size == 0:
+        top, left = max(0, row - reach), max(0, col - reach)
+        patch = depth_m[top: row + reach + 1, left: col + reach + 1]
+        rows, cols = np.nonzero(np.isfinite(patch) & (patch > 0))
+        distance = np.hypot(rows + top - row, cols + left - col)
+        order = np.argsort(distance)[:nearest]
+        valid = patch[rows[order], cols[order]][distance[order] <= reach]
+    if valid.size == 0:
+        raise InitError(f"no depth at pixel ({u:.0f}, {v:.0f}) nor within {reach} px of it: click on a surface "
+                        "the camera measured")
     z = float(np.median(valid))
     point = np.array([(u - intrinsics.cx) * z / intrinsics.fx, (v - intrinsics.cy) * z / intrinsics.fy, z])
     return transform_points(camera_to_world, point[None])[0]

@@ -1,7 +1,8 @@
 """An annotation session: a sequence, its project (labels), its reconstruction, and the engine's actions.
 
 What ``nocs-studio annotate`` runs and what the viewer's annotation mode will call: open a
-sequence and its project (reconstructing once; later sessions reuse the project's saved
+sequence (a REAL275 folder or an RGB-D folder, or one frame of either as its own scene:
+``annotate.open_frames``) and its project (reconstructing once; later sessions reuse the project's saved
 trajectory, so the labels keep their world frame), add an object from a click (box
 initialisation, then ICP of its scan or the class template), add the objects the model finds on a
 keyframe (``add_objects_from_model``), re-refine one, review (``annotate.quality.review_frames``), export.
@@ -18,59 +19,28 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from nocs_studio.categories import class_name
-from nocs_studio.errors import DataError, NocsError
-from nocs_studio.frames import Frame, Sequence
+from nocs_studio.errors import NocsError
+from nocs_studio.frames import Sequence
 
 from .init_objects import click_to_world, init_box_from_click
 from .object_model import load_scan
+from .open_frames import SINGLE_FRAME_SOURCE, default_project_dir, open_frames
 from .reconstruct import Reconstruction, reconstruct
 from .refine import Refinement, refine_object
 from .store import LabelStore
 from .trajectory_file import TRAJECTORY_FILE, load_trajectory, save_trajectory, with_saved_trajectory
 
 
-def default_project_dir(sequence_path: str | os.PathLike) -> Path:
-    """``<sequence folder>_annotation`` beside the sequence (never inside the data)."""
-    path = Path(sequence_path).resolve()
-    return path.parent / f"{path.name}_annotation"
-
-
-def _tolerating_missing_depth(path: str | os.PathLike, *, gts_dir=None) -> tuple[Sequence, dict[int, str]]:
-    """The sequence at ``path``, whose frames load with no depth where their depth file is missing or unreadable.
-
-    Returns:
-        ``(sequence, problems)``: ``problems`` fills in as frames load (index -> the reader's error line).
-    """
-    from nocs_studio.io.dataset import open_nocs_dataset, open_nocs_sequence
-    from nocs_studio.io.nocs_files import read_color
-
-    sequence = open_nocs_sequence(path, gts_dir=gts_dir)
-    dataset = open_nocs_dataset(path, gts_dir=gts_dir)  # one folder (checked above): its indices are the sequence's
-    problems: dict[int, str] = {}
-
-    def load(index: int) -> Frame:
-        depth_file = dataset.scene_depth_file(index)
-        try:
-            return dataset.load_frame(index)
-        except DataError as error:
-            if Path(error.path) != depth_file:
-                raise
-            problems[index] = str(error)
-        rgb = read_color(dataset.files(index).color)
-        height, width = rgb.shape[:2]
-        # the labels' masks stay readable without depth, but a frame without depth is shown and
-        # exported from the labels made here, so its GT (a viewing aid only) is left out
-        return Frame(rgb=rgb, depth_m=np.zeros((height, width), np.float32),
-                     intrinsics=dataset.intrinsics_for_image(index, width, height),
-                     frame_id=dataset.frame_ids[index], gt=None)
-
-    return Sequence(list(sequence.frame_ids), load, camera_to_world=sequence.camera_to_world), problems
+MIN_REFINED_FITNESS = 0.15
+"""Below this share of its points on the model, a click's refinement is not kept (the click box is):
+seen on real frames: a laptop seen from behind its lid (0.09-0.10) and merged neighbours (0.09-0.11);
+the correct template fits on the same frames reached 0.32-0.98."""
 
 
 def _with_saved_quality(result: Reconstruction, saved) -> Reconstruction:
@@ -79,8 +49,6 @@ def _with_saved_quality(result: Reconstruction, saved) -> Reconstruction:
     Fusing with known poses marks every frame tracked; a frame whose pose the tracker only predicted
     (no depth, tracking lost) must stay marked as such for the review.
     """
-    from dataclasses import replace
-
     from .tracking import TrackingQuality
 
     known = {w.partition(":")[0] for w in saved.warnings}
@@ -99,6 +67,8 @@ class AnnotationSession:
         reconstruction: the fused scene, trajectory and support plane.
         project_dir: the project folder.
         depth_problems: frame index -> why its depth could not be read (the frame has no depth).
+        single_frame: the frame's name when the project labels one frame of a folder (its camera is
+            the world, its depth points the scene), else None.
     """
 
     sequence: Sequence
@@ -106,6 +76,7 @@ class AnnotationSession:
     reconstruction: Reconstruction
     project_dir: Path
     depth_problems: dict[int, str] = field(default_factory=dict)
+    single_frame: str | None = None
 
     @property
     def frames_without_depth(self) -> tuple[int, ...]:
@@ -120,22 +91,31 @@ class AnnotationSession:
         project_dir: str | os.PathLike | None = None,
         gts_dir: str | os.PathLike | None = None,
         track: bool = False,
+        frame: str | None = None,
         progress: Callable[[int, int], None] | None = None,
     ) -> AnnotationSession:
-        """Open a sequence folder (REAL275 layout) and its project, reconstructing when the project has no trajectory.
+        """Open a sequence (or one frame of it) and its project, reconstructing when the project has no trajectory.
 
         Args:
-            sequence_path: the frame folder (e.g. ``real/test/scene_1``).
+            sequence_path: the frame folder (``real/test/scene_1``) or RGB-D folder (``color/``,
+                ``depth/``, ``intrinsics.json``); without camera poses the camera is tracked.
             project_dir: the project folder (default ``default_project_dir``).
             gts_dir: GT pickles to show beside the labels (not used by the engine itself).
             track: track the camera even when the sequence has poses (first reconstruction only).
+            frame: label only this frame (a name, or an index) as its own static scene: the world is
+                its camera, nothing is tracked.
             progress: ``progress(done, total)`` per reconstructed frame.
 
         Raises:
-            DataError: unreadable sequence or project files (naming the file).
+            DataError: unreadable sequence or project files (naming the file); CAMERA data.
+            NocsError: ``track`` with ``frame``.
         """
-        sequence, depth_problems = _tolerating_missing_depth(sequence_path, gts_dir=gts_dir)
-        project = Path(project_dir) if project_dir is not None else default_project_dir(sequence_path)
+        if track and frame is not None:
+            raise NocsError("--track applies to sequences: a single frame (--frame) is its own world, nothing to track")
+        opened = open_frames(sequence_path, frame=frame, gts_dir=gts_dir)
+        sequence, depth_problems = opened.sequence, opened.depth_problems
+        project = (Path(project_dir) if project_dir is not None
+                   else default_project_dir(sequence_path, frame=opened.single_frame))
         store = LabelStore.open(project, sequence=Path(sequence_path).resolve())
         try:
             saved = load_trajectory(project)
@@ -144,12 +124,14 @@ class AnnotationSession:
                 result = _with_saved_quality(reconstruct(sequence, progress=progress), saved)
             else:
                 result = reconstruct(sequence, use_sequence_poses=not track, progress=progress)
+                if opened.single_frame is not None:
+                    result = replace(result, pose_source=SINGLE_FRAME_SOURCE)
                 save_trajectory(project, sequence, result)
                 sequence = Sequence(list(sequence.frame_ids), sequence.__getitem__, camera_to_world=result.camera_to_world)
         except BaseException:
             store.close()
             raise
-        return cls(sequence, store, result, project, depth_problems)
+        return cls(sequence, store, result, project, depth_problems, opened.single_frame)
 
     def close(self) -> None:
         """Close the label store (final snapshot)."""
@@ -195,19 +177,48 @@ class AnnotationSession:
             raise InitError("no support plane was found: place the object by hand")
         frame = self.sequence[frame_index]
         click = click_to_world(u, v, frame.depth_m, frame.intrinsics, rec.camera_to_world[frame_index])
-        init = init_box_from_click(rec.measured_points, click, rec.plane, normals=rec.measured_normals,
-                                   class_id=class_id)
-        pose, size, result = init.world_pose, init.size_m, None
+        points, normals, cut = self._scene_points(frame_index, u, v, click, class_id)
+        init = init_box_from_click(points, click, rec.plane, normals=normals, class_id=class_id)
+        pose, size, result, status = init.world_pose, init.size_m, None, "draft"
         if refine:
             model = None if mesh_path is None else load_scan(mesh_path, class_id=class_id, expected_size_m=init.size_m)
-            result = refine_object(rec.measured_points, world_pose=pose, size_m=size, class_id=class_id, model=model,
+            result = refine_object(points, world_pose=pose, size_m=size, class_id=class_id, model=model,
                                    plane=rec.plane)
-            pose, size = result.world_pose, result.size_m
+            extra = []
+            if result.fitness >= MIN_REFINED_FITNESS:
+                pose, size, status = result.world_pose, result.size_m, "refined"
+            else:
+                extra.append(f"the model fits {100 * result.fitness:.0f}% of the points: kept the click box "
+                             "(status draft; place it by hand)")
+            if cut:
+                extra.append("the object reaches the image border: the part outside is not in its box")
+            result = replace(result, warnings=result.warnings + tuple(extra))
         name = instance_name or (Path(mesh_path).stem if mesh_path is not None else "")
         object_id = self.store.add_object(class_id=class_id, world_pose=pose, size_m=size, instance_name=name,
                                           mesh_path=None if mesh_path is None else os.fspath(Path(mesh_path).resolve()),
-                                          status="refined" if refine else "draft")
+                                          status=status)
         return object_id, result
+
+    def _scene_points(self, frame_index: int, u: float, v: float, click: np.ndarray,
+                      class_id: int) -> tuple[np.ndarray, np.ndarray, bool]:
+        """The scene points (and normals) an object clicked at (u, v) is segmented and refined in.
+
+        A sequence's fused points, all of them; a single frame's, only the object's
+        (``annotate.click_region``: touching neighbours split at depth jumps and ramps).
+
+        Returns:
+            ``(points, normals, cut)``: ``cut`` when a single frame's object reaches the image border.
+        """
+        rec = self.reconstruction
+        if self.single_frame is None:
+            return rec.measured_points, rec.measured_normals, False
+        from .click_region import single_frame_object_index
+
+        frame = self.sequence[frame_index]
+        index, cut = single_frame_object_index(u, v, click, frame.depth_m, frame.intrinsics,
+                                               rec.camera_to_world[frame_index], rec.plane, rec.measured_points,
+                                               class_id)
+        return rec.measured_points[index], rec.measured_normals[index], cut
 
     def add_objects_from_model(
         self,
@@ -257,7 +268,22 @@ class AnnotationSession:
 
         label = self.store.labels.objects[object_id]
         model = object_model(label, base_dir=self.project_dir) if label.mesh_path else None
-        result = refine_object(self.reconstruction.measured_points, world_pose=label.world_pose, size_m=label.size_m,
+        points = self.reconstruction.measured_points
+        if self.single_frame is not None:  # the region under the box's centre, as for a click there
+            from nocs_studio.geometry import project
+
+            from .init_objects import InitError
+
+            frame, pose = self.sequence[0], self.reconstruction.camera_to_world[0]
+            centre = np.linalg.inv(pose) @ label.world_pose
+            u, v = project(centre[:3, 3][None], frame.intrinsics)[0]
+            try:
+                if np.isfinite(u) and np.isfinite(v):
+                    click = click_to_world(u, v, frame.depth_m, frame.intrinsics, pose)
+                    points = self._scene_points(0, float(u), float(v), click, label.class_id)[0]
+            except InitError:
+                pass  # the centre is off every object (moved by hand): all the frame's points
+        result = refine_object(points, world_pose=label.world_pose, size_m=label.size_m,
                                class_id=label.class_id, model=model, plane=self.reconstruction.plane)
         self.store.update_object(object_id, world_pose=result.world_pose, size_m=result.size_m, status="refined")
         return result
@@ -282,6 +308,7 @@ class AnnotationSession:
         return {
             "project": str(self.project_dir),
             "frames": len(self.sequence),
+            "single_frame": self.single_frame,
             "pose_source": rec.pose_source,
             "tracked_frames": int(np.count_nonzero(rec.quality.tracked)),
             "warnings": list(rec.warnings) + [f"no depth: {problem}" for _, problem in sorted(self.depth_problems.items())],

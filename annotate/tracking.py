@@ -182,17 +182,27 @@ class TsdfModel:
         """How many frames were integrated."""
         return self._frames_fused
 
-    def point_cloud(self, *, weight_threshold: float = 3.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(points, colors in [0, 1], normals)`` of the fused surface, world frame."""
-        cloud = self._model.extract_pointcloud(weight_threshold)
+    def _weight_threshold(self, weight_threshold: float | None) -> float:
+        """The given threshold, else 3 frames' weight, or every fused frame's when fewer were fused.
+
+        A voxel's weight counts the frames that saw it: at 3, a surface seen once is noise, but a
+        one- or two-frame scene (a single frame annotated alone) would have no surface at all.
+        """
+        if weight_threshold is not None:
+            return weight_threshold
+        return float(min(3, max(1, self._frames_fused)))
+
+    def point_cloud(self, *, weight_threshold: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(points, colors in [0, 1], normals)`` of the fused surface, world frame (see ``_weight_threshold``)."""
+        cloud = self._model.extract_pointcloud(self._weight_threshold(weight_threshold))
         points = cloud.point.positions.numpy().astype(np.float64)
         colors = cloud.point.colors.numpy().astype(np.float64) if "colors" in cloud.point else np.zeros_like(points)
         normals = cloud.point.normals.numpy().astype(np.float64) if "normals" in cloud.point else np.zeros_like(points)
         return points, colors, normals
 
-    def triangle_mesh(self, *, weight_threshold: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    def triangle_mesh(self, *, weight_threshold: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``(vertices (V, 3), triangles (T, 3))`` of the fused surface (marching cubes), world frame."""
-        mesh = self._model.extract_trianglemesh(weight_threshold)
+        mesh = self._model.extract_trianglemesh(self._weight_threshold(weight_threshold))
         return mesh.vertex.positions.numpy().astype(np.float64), mesh.triangle.indices.numpy().astype(np.int64)
 
 

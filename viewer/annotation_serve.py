@@ -17,6 +17,7 @@ def serve_annotation(
     *,
     project_dir: str | Path | None = None,
     track: bool = False,
+    frame: str | None = None,
     checkpoint: str | Path | None = None,
     host: str = "127.0.0.1",
     port: int = 8080,
@@ -29,9 +30,11 @@ def serve_annotation(
     ``NocsError`` before the server starts.
 
     Args:
-        sequence: the frame folder (REAL275 layout).
-        project_dir: the project folder (default: ``SEQ_annotation`` beside it).
+        sequence: the frame folder (REAL275 layout) or RGB-D folder (``annotate.open_frames``).
+        project_dir: the project folder (default: ``SEQ_annotation`` beside it; one frame's:
+            ``SEQ_annotation/frame_<NAME>``).
         track: track the camera even when the sequence has poses (first reconstruction only).
+        frame: annotate only this frame of the folder, as its own scene.
         checkpoint: a model checkpoint (``Propose from model``, the Retrain panel's base).
         host: interface to bind.
         port: port (0: a free one).
@@ -47,7 +50,7 @@ def serve_annotation(
         import viser  # noqa: F401  (checked before the reconstruction's wait)
     except ModuleNotFoundError:
         raise NocsError("the annotation mode needs viser: pip install viser") from None
-    session = AnnotationSession.open(sequence, project_dir=project_dir, track=track,
+    session = AnnotationSession.open(sequence, project_dir=project_dir, track=track, frame=frame,
                                      progress=_progress_bar("reconstruct"))
     try:
         from .annotation_app import AnnotationApp
@@ -71,6 +74,6 @@ def run_annotate_serve(args: argparse.Namespace) -> int:
                                       ("--review", getattr(args, "review", False))) if value]
     if given:
         raise NocsError(f"--serve opens the browser UI: drop {', '.join(given)} (they apply without --serve)")
-    serve_annotation(args.sequence, project_dir=args.project, track=args.track, checkpoint=args.model,
-                     host=args.host, port=args.port)
+    serve_annotation(args.sequence, project_dir=args.project, track=args.track, frame=getattr(args, "frame", None),
+                     checkpoint=args.model, host=args.host, port=args.port)
     return 0

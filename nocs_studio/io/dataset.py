@@ -34,6 +34,8 @@ from .nocs_files import read_color, read_composed_depth, read_coord, read_depth,
 _COLOR_FILE = re.compile(r"^(\d+)_color\.png$")
 _CAMERA_FOLDER = re.compile(r"^\d{5}$")
 _REAL_FOLDER = re.compile(r"^scene_\d+$")
+FOLDER_INTRINSICS = "intrinsics.json"
+"""A REAL frame folder's own camera, when it is not REAL275's (``NocsDataset.intrinsics_for_image``)."""
 _EXPECTED_LAYOUT = (
     "expected camera/{train,val}/NNNNN/NNNN_color.png, real/{train,test}/scene_N/NNNN_color.png, "
     "or a folder of NNNN_color.png files"
@@ -225,9 +227,17 @@ class NocsDataset:
     def intrinsics_for_image(self, index: int, width: int, height: int) -> Intrinsics:
         """The camera of frame ``index`` for an image of ``width`` x ``height`` pixels.
 
+        A REAL frame folder with an ``intrinsics.json`` (``rgbd_folder.read_intrinsics_file``'s
+        format; annotation exports of other cameras write one) uses it instead of the preset.
+
         Raises:
             DataError: the size is neither the preset's nor a same-aspect rescaling of it.
         """
+        own = self.files(index).folder / FOLDER_INTRINSICS
+        if not self._intrinsics_override and self._record(index).real and own.is_file():
+            from .rgbd_folder import read_intrinsics_file
+
+            return read_intrinsics_file(own, width, height)  # a REAL folder of another camera (an annotation export)
         preset = self.camera_preset(index)
         if (width, height) == (preset.width, preset.height):
             return preset

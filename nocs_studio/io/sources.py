@@ -60,7 +60,8 @@ class NocsDatasetSource:
 def open_source(path: str | Path, *, gts_dir: str | Path | None = None) -> FrameSource:
     """Open ``path`` as the NOCS layout or a generic RGB-D folder (see ``nocs_studio.io.rgbd_folder``).
 
-    A folder with an intrinsics file is an RGB-D folder; otherwise the NOCS layouts are tried,
+    A folder with an intrinsics file is an RGB-D folder (unless it holds NOCS labels, ``NNNN_meta.txt``:
+    a REAL folder with its own camera); otherwise the NOCS layouts are tried,
     then the RGB-D folder layouts (which then report the missing intrinsics file).
 
     Raises:
@@ -72,7 +73,8 @@ def open_source(path: str | Path, *, gts_dir: str | Path | None = None) -> Frame
     if not root.is_dir():
         raise DataError(root, "is not a folder (open a NOCS dataset folder or an RGB-D folder)")
     has_intrinsics = looks_like_rgbd_folder(root) and any(
-        (root / name).is_file() for name in ("intrinsics.json", "intrinsics.txt"))
+        (root / name).is_file() for name in ("intrinsics.json", "intrinsics.txt")) and not any(
+        root.glob("[0-9]*_meta.txt"))  # a labelled REAL folder with its own camera (an annotation export)
     if not has_intrinsics:
         try:
             return NocsDatasetSource(root, gts_dir=gts_dir)
