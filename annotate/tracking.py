@@ -183,14 +183,15 @@ class TsdfModel:
         return self._frames_fused
 
     def _weight_threshold(self, weight_threshold: float | None) -> float:
-        """The given threshold, else 3 frames' weight, or every fused frame's when fewer were fused.
+        """The given threshold, else 3 frames' weight, or just under every fused frame's when fewer were fused.
 
-        A voxel's weight counts the frames that saw it: at 3, a surface seen once is noise, but a
-        one- or two-frame scene (a single frame annotated alone) would have no surface at all.
+        A voxel's weight counts the frames that saw it (open3d keeps the voxels above the
+        threshold): at 3, a surface seen once is noise, but a one- or two-frame scene (a single
+        frame annotated alone) would have no surface at all.
         """
         if weight_threshold is not None:
             return weight_threshold
-        return float(min(3, max(1, self._frames_fused)))
+        return 3.0 if self._frames_fused > 3 else max(0.5, self._frames_fused - 0.5)
 
     def point_cloud(self, *, weight_threshold: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(points, colors in [0, 1], normals)`` of the fused surface, world frame (see ``_weight_threshold``)."""

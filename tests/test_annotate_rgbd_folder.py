@@ -220,12 +220,32 @@ def test_predict_and_eval_score_on_the_export_with_its_camera(labelled_frame, tm
     assert set(document["mean_over"]) == {class_name(truth.class_id) for truth, _ in clicks}
 
 
+def _flat_folder(folder, *, frames=("000000", "000001")):
+    """A tiny RGB-D folder of a wall 0.8 m away (48x64)."""
+    for name in frames:
+        write_color(folder / "color" / f"{name}.png", np.zeros((48, 64, 3), np.uint8))
+        write_depth(folder / "depth" / f"{name}.png", np.full((48, 64), 0.8, np.float32))
+    (folder / "intrinsics.json").write_text(json.dumps({"fx": 60.0, "fy": 60.0, "cx": 32.0, "cy": 24.0}))
+    return folder
+
+
+def test_one_frame_is_its_own_scene_with_a_surface_to_show(tmp_path):
+    from annotate.session import AnnotationSession
+
+    folder = _flat_folder(tmp_path / "wall")
+    with AnnotationSession.open(folder, frame="000001") as session:  # the default project: beside the folder
+        assert session.project_dir == tmp_path / "wall_annotation" / "frame_000001"
+        assert session.single_frame == "000001" and session.sequence.frame_ids == ["000001"]
+        np.testing.assert_array_equal(session.reconstruction.camera_to_world, np.eye(4)[None])
+        assert session.reconstruction.pose_source == "frame"
+        points = session.reconstruction.points  # fused from one frame: the viewer's scene is not empty
+        assert len(points) > 100 and np.allclose(points[:, 2], 0.8, atol=0.01)
+    with AnnotationSession.open(folder, frame="1") as session:  # an index names the same frame and project
+        assert session.single_frame == "000001" and session.project_dir.name == "frame_000001"
+
+
 def test_what_is_not_a_sequence_and_bad_frames_are_one_line_each(tiny_camera_dataset, tmp_path, capsys):
-    folder = tmp_path / "table"
-    for name in ("000000", "000001"):
-        write_color(folder / "color" / f"{name}.png", np.zeros((24, 32, 3), np.uint8))
-        write_depth(folder / "depth" / f"{name}.png", np.full((24, 32), 0.8, np.float32))
-    (folder / "intrinsics.json").write_text(json.dumps({"fx": 30.0, "fy": 30.0, "cx": 16.0, "cy": 12.0}))
+    folder = _flat_folder(tmp_path / "table")
     camera = tiny_camera_dataset / "camera" / "val"
     cases = [
         (["annotate", str(camera), "--project", str(tmp_path / "a")], "CAMERA data"),
