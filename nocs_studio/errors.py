@@ -24,3 +24,15 @@ class DataError(NocsError):
         self.problem = problem
         where = f"{self.path}: {field}" if field else self.path
         super().__init__(f"{where}: {problem}")
+
+    def __reduce__(self):
+        """Pickled whole, message and fields (an error in a worker process reaches the parent as
+        itself; the default pickling calls ``__init__`` with the message alone and fails)."""
+        return (_restore_error, (self.__class__, self.args, self.__dict__))
+
+
+def _restore_error(cls: type, args: tuple, state: dict) -> Exception:
+    error = cls.__new__(cls)
+    error.args = args
+    error.__dict__.update(state)
+    return error
