@@ -86,6 +86,9 @@ class TrainConfig:
         warmup_steps: linear LR warm-up at the start (0 = none, the paper).
         gamma_range, gain_range: colour augmentation ranges (the paper: [0.8, 1] each).
         rotation_deg: in-plane rotation augmentation, +- degrees (the paper: 5).
+        photometric: also the camera-like colour augmentation (``augment.photometric_augment``:
+            white balance, exposure, blur, noise, JPEG); on in the ``cpu`` preset, off in the
+            paper's and in configs saved before it existed.
         init_weights: weights to start from (a NOCS Studio checkpoint, or torchvision's Mask R-CNN
             or ResNet files; see ``init_weights``), None = random initialisation.
         seed: decides the weights' initialisation, the sampled frames and the augmentation.
@@ -110,6 +113,7 @@ class TrainConfig:
     gamma_range: tuple[float, float] = (0.8, 1.0)
     gain_range: tuple[float, float] = (0.8, 1.0)
     rotation_deg: float = 5.0
+    photometric: bool = False
     init_weights: str | None = None
     seed: int = 0
     checkpoint_every: int = 500
@@ -184,6 +188,7 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
         preset="cpu",
         stages=(Stage("all", 2e-2, 20_000), Stage("all", 2e-3, 5_000)),
         warmup_steps=200,
+        photometric=True,
         checkpoint_every=250,
         val_every=1000,
         val_frames=30,
@@ -194,6 +199,7 @@ TRAIN_PRESETS: dict[str, TrainConfig] = {
         preset="cpu-pretrained",
         stages=(Stage("all", 1e-2, 8_000), Stage("all", 1e-3, 2_000)),
         warmup_steps=200,
+        photometric=True,
         checkpoint_every=250,
         val_every=1000,
         val_frames=30,

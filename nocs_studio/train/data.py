@@ -17,7 +17,7 @@ import torch
 
 from ..errors import NocsError
 from ..frames import Frame
-from .augment import augment_sample
+from .augment import augment_sample, photometric_augment
 from .config import DEFAULT_KIND_WEIGHTS, SourceSpec, TrainConfig
 
 MIN_INSTANCE_PIXELS = 16
@@ -61,6 +61,8 @@ def frame_target(frame: Frame, *, use_nocs: bool, rng: np.random.Generator | Non
             rgb, masks, nocs, depth if input_channels == 4 else None, rng,
             gamma_range=config.gamma_range, gain_range=config.gain_range, rotation_deg=config.rotation_deg,
         )
+        if config.photometric:  # after the paper's draws: a config without it samples as before
+            rgb = photometric_augment(rgb, rng)
     keep = masks.reshape(len(masks), -1).sum(axis=1) >= MIN_INSTANCE_PIXELS
     if not keep.any():
         return None
