@@ -52,7 +52,7 @@ def test_public_layout_and_reader(generated):
         extents = find_model_extents(generated / "obj_models", line, split="val")
         assert extents is not None and abs(np.linalg.norm(extents) - 1.0) < 1e-6
         # composed depth (the frame's) covers the background; the object-only depth does not
-        assert (frame.depth_m > 0).mean() > 0.9
+        assert (frame.depth_m > 0).mean() > 0.7  # less a real sensor's holes and occlusion bands
         assert (dataset.object_depth(index)[np.all([~inst.mask for inst in frame.gt.instances], axis=0)] == 0).all()
 
 

@@ -24,7 +24,7 @@ def tabletop():
 
 
 def _shapes():
-    return [make_shape(c, i) for c, i in ((LAPTOP, 2), (BOWL, 0), (CAMERA, 1), (MUG, 3), (0, 4), (0, 7))]
+    return [make_shape(c, i) for c, i in ((LAPTOP, 2), (BOWL, 0), (CAMERA, 1), (MUG, 3), (0, 4), (0, 31))]  # two small boxes
 
 
 def _hull_2d(points_2d):

@@ -65,12 +65,19 @@ def test_objects_rest_upright_on_the_real_table_and_labels_agree(real_scene, tmp
         assert standing.sum() >= 2 and np.degrees(np.arccos(np.clip(ups[standing] @ up, -1, 1))).max() < 3.0
     summary = check_consistency(out / "camera" / "val", out / "gts").summary()
     assert summary["rotation_deg"]["median"] < 1.0 and summary["translation_mm"]["median"] < 5.0
-    # away from the objects the composed depth is the real frame's depth (no second dose of noise)
+    # away from the objects the composed depth is the real frame's depth (no second dose of noise),
+    # except the sensor's occlusion band that the inserted objects cast beside them
     folder = RealBackgroundFolder(real_scene)
     _, background_depth = resample_rgbd(*folder.frame(0)[:2], REAL275_INTRINSICS.scaled(SCALE), CAMERA_INTRINSICS.scaled(SCALE))
     frame = dataset[0]
-    free = np.all([~inst.mask for inst in frame.gt.instances], axis=0)
-    np.testing.assert_allclose(frame.depth_m[free], background_depth[free], atol=0.0006)
+    objects = np.any([inst.mask for inst in frame.gt.instances], axis=0)
+    kept = ~objects & (frame.depth_m > 0)
+    np.testing.assert_allclose(frame.depth_m[kept], background_depth[kept], atol=0.0006)
+    banded = ~objects & (frame.depth_m == 0) & (background_depth > 0)
+    assert banded.mean() < 0.02
+    rows, cols = np.nonzero(banded)
+    near = [np.any(objects[r, max(c - 12, 0) : c + 13]) for r, c in zip(rows, cols)]  # within the widest band (12 px here)
+    assert all(near)
 
 
 def test_plain_rgbd_folder_with_intrinsics(real_scene, tmp_path):
@@ -93,10 +100,10 @@ def test_unreadable_background_folders_are_one_line_errors_and_write_nothing(rea
     lonely = tmp_path / "lonely"
     lonely.mkdir()
     shutil.copy(real_scene / "0000_color.png", lonely / "a_color.png")
-    with pytest.raises(DataError, match="no RGB-D frames"):
+    with pytest.raises(DataError, match="no frames"):
         RealBackgroundFolder(lonely)
     shutil.copy(real_scene / "0000_depth.png", lonely / "a_depth.png")
-    with pytest.raises(DataError, match="no intrinsics"):
+    with pytest.raises(DataError, match="missing intrinsics"):
         RealBackgroundFolder(lonely)
     (lonely / "intrinsics.txt").write_text("577.5 577.5\n")
     (lonely / "a_color.png").write_bytes(b"not a png")

@@ -11,7 +11,7 @@ from .background import Background
 from .materials import sample_material
 from .placement import SupportPlane, floating_poses, place_on_plane
 from .render import Rendering, SceneObject, render
-from .sensor_noise import noisy_color, noisy_depth
+from .sensor_noise import SensorGeometry, combine_chances, noisy_color, noisy_depth, sample_sensor
 from .shapes import ShapeInstance, make_shape, nth_instance_id
 from .shapes.importer import load_entry, open_mesh_library
 
@@ -24,7 +24,8 @@ class FrameRecipe:
         context: True: objects rest on the detected support plane; False: the paper's
             non-context baseline (random poses, pasted over the background).
         objects: (min, max) objects of the six categories per frame.
-        distractors: (min, max) distractors per frame.
+        distractors: (min, max) distractors per frame (clutter of class 0 that trains the
+            background class: boards, screens, boxes, tools, toys, arms; ``shapes.distractors``).
         min_total: fewest objects (categories and distractors) a frame may have.
         pool_sizes: instances per class to draw from, per split (CAMERA has ~180 train models
             per category); small enough that a worker's shape cache holds them all, and larger
@@ -44,7 +45,7 @@ class FrameRecipe:
 
     context: bool = True
     objects: tuple[int, int] = (3, 6)
-    distractors: tuple[int, int] = (1, 3)
+    distractors: tuple[int, int] = (2, 4)
     min_total: int = 5
     pool_sizes: dict[str, int] = field(default_factory=lambda: {"train": 150, "val": 25, "test": 25})
     supersample: int = 1
@@ -94,6 +95,27 @@ def draw_shapes(split: str, rng: np.random.Generator, recipe: FrameRecipe) -> li
     return [load_entry(imported[c][n]) if imported.get(c) else make_shape(c, nth_instance_id(split, n)) for c, n in chosen]
 
 
+def sensor_depth(rendering: Rendering, background: Background, rng: np.random.Generator, *, sensor: SensorGeometry | None = None) -> np.ndarray:
+    """The composed depth as a depth sensor would measure it (``sensor_noise``): noise, edge
+    dropout, holes on dark, glossy and transparent surfaces, and the occlusion band that the
+    sensor's second view leaves beside foreground edges.
+
+    A real background's depth has its own noise and holes already: there only the objects get
+    noise, and the background loses just the bands that the inserted objects newly cast on it.
+    ``sensor``: the sensor's geometry; None draws one from ``rng``.
+    """
+    fx = background.intrinsics.fx
+    sensor = sample_sensor(rng) if sensor is None else sensor
+    shadow = sensor.shadow(rendering.depth_m, fx)
+    if background.measured:
+        shadow &= ~sensor.shadow(background.depth_m, fx)
+    holes = combine_chances(rendering.depth_dropout, rendering.surface_holes)
+    depth = noisy_depth(rendering.depth_m, rng, holes=holes, shadow=shadow)
+    if background.measured:
+        depth = np.where(rendering.instance_ids > 0, depth, np.where(shadow, np.float32(0.0), rendering.depth_m))
+    return depth
+
+
 def compose_frame(
     background: Background,
     support: SupportPlane | None,
@@ -138,9 +160,7 @@ def compose_frame(
         handles = tuple(o.shape.class_id != MUG or rendering.handle_visible(o.instance_id) for o in visible)
         if recipe.sensor_noise:
             rgb = noisy_color(rendering.rgb, rng)
-            depth = noisy_depth(rendering.depth_m, rng, dropout=rendering.depth_dropout)
-            if background.measured:  # a real background's depth has its own noise already
-                depth = np.where(rendering.instance_ids > 0, depth, rendering.depth_m)
+            depth = sensor_depth(rendering, background, rng)
         else:
             rgb, depth = rendering.rgb, rendering.depth_m
         return SyntheticFrame(rgb, depth, rendering.object_depth_m, rendering, tuple(visible), handles)

@@ -34,6 +34,7 @@ from ..io.atomic import atomic_write_text, deferred_sync
 from ..io.meta import MetaLine, write_meta
 from .background import Background
 from .compose import FrameRecipe, compose_frame
+from .photos import photos_digest
 from .placement import SupportPlane, detect_support_plane
 from .raycasting import set_ray_threads
 from .real_backgrounds import open_background_folder
@@ -44,11 +45,13 @@ from .shapes.importer import open_mesh_library
 from .writer import FRAMES_PER_FOLDER, frame_files, frame_is_complete, frame_meta_lines, write_frame_data
 
 CONFIG_NAME = "generate.json"
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
 """Bumped whenever the same seed and settings give other frames (2: tiled room meshes move
 placements; 3: a procedural room serves ``folders_per_room`` folders; 4: objects' shadow rays
 on 2x2 blocks, the background's per light, sensor noise from a normal quantile table; the
-labels stay those of format 3)."""
+labels stay those of format 3; 5: distractors shaped like real clutter and more of them,
+photographs on labels, boxes, screens, posters and room surfaces, depth holes on dark and
+glossy surfaces and the sensor's occlusion bands)."""
 _BACKGROUND, _FRAME, _FALLBACK = 0, 1, 2  # random stream tags
 
 
@@ -186,6 +189,7 @@ def _settings(seed: int, context: bool, scale: float, recipe: FrameRecipe) -> di
         "width": k.width,
         "height": k.height,
         "recipe": {key: value for key, value in asdict(recipe).items() if key not in ("context", "meshes", "backgrounds")},
+        "photos": photos_digest(),
     }
     if recipe.meshes:
         settings["meshes"] = {"folder": recipe.meshes, "digest": open_mesh_library(recipe.meshes).digest()}

@@ -88,7 +88,7 @@ def detect_support_plane(
     cos_tilt = np.cos(np.radians(max_tilt_deg))
     up = np.asarray(background.up, dtype=np.float64)
     up = up / np.linalg.norm(up)
-    remaining = sample
+    remaining, remaining_normals = sample, sample_normals
     candidates = []
     for _ in range(max_planes):
         if len(remaining) < max(100, min_share * len(sample)):
@@ -101,11 +101,15 @@ def detect_support_plane(
         if model[:3] @ up < 0:
             model = -model
         tilt = np.degrees(np.arccos(np.clip(model[:3] @ up, -1.0, 1.0)))
-        if tilt <= max_tilt_deg and model[3] > 0 and len(inliers) >= min_share * len(sample):
+        inliers = np.asarray(inliers, dtype=np.int64)
+        # inliers that face along the plane: a plane slicing through walls (a bin seen from
+        # above) collects a ring of points within the threshold, but none of them faces up
+        facing = int(np.count_nonzero(remaining_normals[inliers] @ model[:3] > cos_tilt))
+        if tilt <= max_tilt_deg and model[3] > 0 and facing >= min_share * len(sample):
             candidates.append(model)
         keep = np.ones(len(remaining), dtype=bool)
-        keep[np.asarray(inliers, dtype=np.int64)] = False
-        remaining = remaining[keep]
+        keep[inliers] = False
+        remaining, remaining_normals = remaining[keep], remaining_normals[keep]
     if not candidates:
         return None
     plane = min(candidates, key=lambda m: m[3])

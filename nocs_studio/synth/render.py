@@ -26,6 +26,7 @@ from ..geometry import Intrinsics, ObjectPose, project, transform_points
 from .background import Background
 from .materials import Material
 from .raycasting import cast, new_scene, packed_rays
+from .sensor_noise import surface_dropout
 from .shading import Lighting, blocked_lights, facing_lights, linear_from_srgb, shade, shadow_ratio, srgb_from_linear
 from .shapes import ShapeInstance
 
@@ -62,7 +63,10 @@ class Rendering:
         instance_ids: (H, W) int32 instance id of the visible object, 0 elsewhere.
         nocs: (H, W, 3) float32 NOCS coordinates of the visible objects, 0 elsewhere.
         normals: (H, W, 3) float32 camera-frame shading normals of the objects, 0 elsewhere.
-        depth_dropout: (H, W) float32 the surfaces' chance of missing depth in a real sensor.
+        depth_dropout: (H, W) float32 the materials' chance of missing depth in a real sensor
+            (glass, screens).
+        surface_holes: (H, W) float32 the chance of missing depth on dark and glossy surfaces
+            (``sensor_noise.surface_dropout``).
         handle_pixels: instance id -> visible handle pixels (mugs only).
         pixel_counts: instance id -> visible pixels.
     """
@@ -74,6 +78,7 @@ class Rendering:
     nocs: np.ndarray
     normals: np.ndarray
     depth_dropout: np.ndarray
+    surface_holes: np.ndarray
     handle_pixels: dict[int, int]
     pixel_counts: dict[int, int]
 
@@ -112,7 +117,8 @@ class _Samples:
         depth: (K,) float32 z-depth.
         object_index: (K,) index into the scene's objects.
         nocs, normals, color: (K, 3) NOCS coordinates, camera-frame shading normals, linear RGB.
-        dropout: (K,) the surface's chance of missing sensor depth.
+        dropout: (K,) the material's chance of missing sensor depth.
+        holes: (K,) the chance of missing depth on a dark or glossy surface.
         handle: (K,) bool, on a mug's handle.
     """
 
@@ -123,6 +129,7 @@ class _Samples:
     normals: np.ndarray
     color: np.ndarray
     dropout: np.ndarray
+    holes: np.ndarray
     handle: np.ndarray
 
 
@@ -185,7 +192,7 @@ class _ObjectScene:
             n_obj = np.einsum("nk,nkc->nc", weights, np.take(shape.corner_normals, f, axis=0).astype(np.float64))
             normals[sel] = n_obj @ obj.pose.rotation.T
             parts = shape.face_parts[f]
-            albedo[sel], specular[sel], shininess[sel], dropout[sel] = obj.material.evaluate(parts, obj_nocs)
+            albedo[sel], specular[sel], shininess[sel], dropout[sel] = obj.material.evaluate(parts, obj_nocs, n_obj)
             if shape.class_id == MUG:
                 handle[sel] = shape.part_faces("handle")[f]
         normals /= np.maximum(np.sqrt(np.einsum("ij,ij->i", normals, normals)), 1e-12)[:, None]
@@ -203,7 +210,8 @@ class _ObjectScene:
 
         lit = facing & ~_block_blocked(self.scene, points, face_normal, lighting, index, size, facing, SHADOW_STEP, same=same_surface)
         color = shade(points, normals, albedo, specular, shininess, lighting, lit)
-        return _Samples(index, depth, obj_index, nocs, normals, color, dropout, handle)
+        holes = surface_dropout(albedo, specular, normals, points)
+        return _Samples(index, depth, obj_index, nocs, normals, color, dropout, holes, handle)
 
 
 def put_rows(out: np.ndarray, index: np.ndarray, rows: np.ndarray) -> None:
@@ -493,6 +501,7 @@ def render(
         nocs=labels(centre.nocs, np.float32).reshape(h, w, 3),
         normals=labels(centre.normals, np.float32).reshape(h, w, 3),
         depth_dropout=labels(centre.dropout, np.float32).reshape(h, w),
+        surface_holes=labels(centre.holes, np.float32).reshape(h, w),
         handle_pixels={obj.instance_id: int(handle_counts[obj.instance_id]) for obj in objects if obj.shape.class_id == MUG},
         pixel_counts={obj.instance_id: int(counts[obj.instance_id]) for obj in objects},
     )

@@ -1,20 +1,23 @@
 """Procedural indoor tabletop backgrounds: a room, a table or desk, clutter, lights and a hand-held camera.
 
 The world frame has z up and the floor at z = 0. A scene is a set of boxes with procedural
-materials (wood, tiles, carpet, paint, cloth, marble), rendered once by raycasting into an RGB-D
+materials (wood, tiles, carpet, paint, cloth, marble) or photographs (``photos``: stone, brick,
+carpet, photo wallpaper, posters on the walls), rendered once by raycasting into an RGB-D
 ``Background`` that carries its lights and its gravity direction in the camera frame. Objects are
 then placed on the table by detecting it in the depth (``placement``), as for a real background.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..geometry import CAMERA_INTRINSICS, Intrinsics, rotation_from_axis_angle
 from .background import Background
-from .materials import Finish, linear_from_hsv
+from .materials import PHOTO_PATTERNS, Finish, linear_from_hsv
+from .photos import COLOUR_PHOTOS, photo_linear
 from .raycasting import cast, new_scene, packed_rays
 from .render import block_visibility, pixel_rays
 from .shading import Light, Lighting, shade, srgb_from_linear
@@ -76,7 +79,37 @@ def _wood(rng: np.random.Generator) -> Finish:
     return Finish(base, float(rng.uniform(0.05, 0.4)), float(rng.uniform(10, 60)), "wood", dark, float(rng.uniform(25, 70)), int(rng.integers(1 << 30)))
 
 
-def _table_finish(rng: np.random.Generator) -> Finish:
+SCENE_PHOTO_PX = 512
+"""Photographs on room surfaces keep this many pixels across (they fill much of the view)."""
+
+
+def _photo_surface(rng: np.random.Generator, photo: str, tint: tuple[float, float, float], specular: float, per_metre: float) -> Finish:
+    """A room surface printed with ``photo`` (``per_metre`` photo widths per metre), tinted."""
+    return Finish(tint, specular, 20.0, "photo", (0.0, 0.0, 0.0), per_metre, int(rng.integers(1, 1 << 30)), photo=photo, photo_size=SCENE_PHOTO_PX)
+
+
+def side_stream(rng: np.random.Generator) -> np.random.Generator:
+    """A second random stream decided by ``rng``'s current state, without drawing from it.
+
+    The room's photographs are chosen from it, so that the room's geometry, lights and camera
+    (all drawn from ``rng``) stay those of the rooms before photographs existed, and so their cost.
+    """
+    state = int(rng.bit_generator.state["state"]["state"])  # PCG64's 128-bit state, read only
+    return np.random.default_rng([0x70686F746F, state >> 64, state & 0xFFFFFFFFFFFFFFFF])
+
+
+def _photo_or(finish: Finish, decor: np.random.Generator, chance: float, photo: Callable[[np.random.Generator], Finish]) -> Finish:
+    """``photo(decor)`` with ``chance``, else ``finish`` (drawn before, whatever the choice)."""
+    return photo(decor) if decor.random() < chance else finish
+
+
+def _table_finish(rng: np.random.Generator, decor: np.random.Generator) -> Finish:
+    # a stone or terrazzo top from the gravel photograph
+    return _photo_or(_procedural_table_finish(rng), decor, 1 / 6, lambda d: _photo_surface(
+        d, "gravel", _color(d, (0.0, 1.0), (0.0, 0.25), (0.75, 1.0)), 0.4, float(d.uniform(1.0, 3.0))))
+
+
+def _procedural_table_finish(rng: np.random.Generator) -> Finish:
     kind = rng.choice(["wood", "wood", "laminate", "cloth", "marble"])
     if kind == "wood":
         return _wood(rng)
@@ -91,7 +124,16 @@ def _table_finish(rng: np.random.Generator) -> Finish:
     return Finish(base, 0.6, 80.0, "noise", tuple(c * 0.6 for c in base), float(rng.uniform(5, 12)), int(rng.integers(1 << 30)))
 
 
-def _floor_finish(rng: np.random.Generator) -> Finish:
+def _floor_finish(rng: np.random.Generator, decor: np.random.Generator) -> Finish:
+    def photo(d: np.random.Generator) -> Finish:  # brick paving, stone, or a felt carpet from the grass photograph
+        name = str(d.choice(["brick", "gravel", "grass"]))
+        tint = _color(d, (0.0, 1.0), (0.0, 0.5), (0.5, 1.0))
+        return _photo_surface(d, name, tint, 0.1, {"brick": 0.7, "gravel": 0.6, "grass": 2.0}[name] * float(d.uniform(0.7, 1.4)))
+
+    return _photo_or(_procedural_floor_finish(rng), decor, 0.2, photo)
+
+
+def _procedural_floor_finish(rng: np.random.Generator) -> Finish:
     kind = rng.choice(["wood", "tiles", "carpet", "concrete"])
     if kind == "wood":
         return _wood(rng)
@@ -105,25 +147,44 @@ def _floor_finish(rng: np.random.Generator) -> Finish:
     return Finish(a, 0.1, 10.0, "noise", tuple(c * 0.75 for c in a), float(rng.uniform(3, 8)), int(rng.integers(1 << 30)))
 
 
-def _wall_finish(rng: np.random.Generator) -> Finish:
+def _wall_finish(rng: np.random.Generator, decor: np.random.Generator) -> Finish:
+    def photo(d: np.random.Generator) -> Finish:
+        if d.random() < 0.6:  # a brick wall
+            return _photo_surface(d, "brick", _color(d, (0.0, 0.1), (0.0, 0.5), (0.7, 1.0)), 0.05, float(d.uniform(0.5, 0.9)))
+        return _photo_surface(d, str(d.choice(COLOUR_PHOTOS)), (0.9, 0.9, 0.9), 0.05, float(d.uniform(0.3, 0.6)))  # photo wallpaper
+
+    return _photo_or(_procedural_wall_finish(rng), decor, 0.25, photo)
+
+
+def _procedural_wall_finish(rng: np.random.Generator) -> Finish:
     a = _color(rng, (0.0, 1.0), (0.0, 0.3), (0.6, 0.95))
     if rng.random() < 0.3:
         return Finish(a, 0.05, 5.0, "stripes", tuple(c * 0.85 for c in a), float(rng.uniform(3, 10)))
     return Finish(a, 0.05, 5.0, "noise", tuple(c * 0.93 for c in a), float(rng.uniform(1, 4)), int(rng.integers(1 << 30)))
 
 
-def _clutter_finish(rng: np.random.Generator) -> Finish:
+def _clutter_finish(rng: np.random.Generator, decor: np.random.Generator) -> Finish:
+    # printed boxes and cabinets with pictures
+    return _photo_or(_procedural_clutter_finish(rng), decor, 0.2, lambda d: _photo_surface(
+        d, str(d.choice(COLOUR_PHOTOS)), (0.9, 0.9, 0.9), 0.2, float(d.uniform(2.0, 6.0))))
+
+
+def _procedural_clutter_finish(rng: np.random.Generator) -> Finish:
     a = _color(rng, (0.0, 1.0), (0.1, 0.8), (0.15, 0.9))
     return Finish(a, float(rng.uniform(0.0, 0.5)), float(rng.uniform(5, 50)), str(rng.choice(["plain", "noise", "stripes"])), tuple(c * 0.7 for c in a), float(rng.uniform(3, 20)), int(rng.integers(1 << 30)))
 
 
 def _room(rng: np.random.Generator) -> tuple[list[SceneBox], float, np.ndarray, np.ndarray]:
-    """The boxes of a room with a table; returns (boxes, table top height, table centre, table half sizes)."""
+    """The boxes of a room with a table; returns (boxes, table top height, table centre, table half sizes).
+
+    Its photographs come from ``side_stream(rng)``; everything else from ``rng``.
+    """
+    decor = side_stream(rng)
     boxes: list[SceneBox] = []
     height = float(rng.uniform(0.45, 0.8))  # coffee table .. desk .. dining table
     half = np.array([rng.uniform(0.4, 0.9), rng.uniform(0.3, 0.5)])
     thickness = rng.uniform(0.02, 0.05)
-    table = _table_finish(rng)
+    table = _table_finish(rng, decor)
     boxes.append(_axis_box([-half[0], -half[1], height - thickness], [half[0], half[1], height], table, rng))
     leg = rng.uniform(0.03, 0.06)
     legs = _wood(rng) if rng.random() < 0.5 else Finish(_color(rng, (0, 1), (0, 0.2), (0.05, 0.6)), 0.6, 50.0)
@@ -133,10 +194,10 @@ def _room(rng: np.random.Generator) -> tuple[list[SceneBox], float, np.ndarray, 
             cx, cy = sx * (half[0] - inset - leg / 2), sy * (half[1] - inset - leg / 2)
             boxes.append(_axis_box([cx - leg / 2, cy - leg / 2, 0.0], [cx + leg / 2, cy + leg / 2, height - thickness + 0.001], legs, rng))
 
-    floor = _floor_finish(rng)
+    floor = _floor_finish(rng, decor)
     boxes.append(_axis_box([-8.0, -8.0, -0.05], [8.0, 8.0, 0.0], floor, rng))
     wall_height = 2.8
-    wall = _wall_finish(rng)
+    wall = _wall_finish(rng, decor)
     distances = rng.uniform(1.6, 3.2, size=4) + np.array([half[0], half[1], half[0], half[1]])
     x0, y0, x1, y1 = -distances[0], -distances[1], distances[2], distances[3]
     boxes.append(_axis_box([x0 - 0.1, y0 - 0.1, 0.0], [x0, y1 + 0.1, wall_height], wall, rng))
@@ -158,14 +219,14 @@ def _room(rng: np.random.Generator) -> tuple[list[SceneBox], float, np.ndarray, 
             y = y0 + size[1] / 2 + 0.01 if side == 2 else y1 - size[1] / 2 - 0.01
             x = x0 + along * (x1 - x0)
             lo, hi = [x - size[0] / 2, y - size[1] / 2, 0.0], [x + size[0] / 2, y + size[1] / 2, size[2]]
-        boxes.append(_axis_box(lo, hi, _clutter_finish(rng), rng))
+        boxes.append(_axis_box(lo, hi, _clutter_finish(rng, decor), rng))
     # a chair at one side of the table
     if rng.random() < 0.6:
         side = rng.choice([-1.0, 1.0])
         seat_h = height - rng.uniform(0.25, 0.32)
         cy = side * (half[1] + rng.uniform(0.05, 0.25))
         cx = rng.uniform(-half[0] * 0.6, half[0] * 0.6)
-        chair = _wood(rng) if rng.random() < 0.5 else _clutter_finish(rng)
+        chair = _wood(rng) if rng.random() < 0.5 else _clutter_finish(rng, decor)
         s = rng.uniform(0.2, 0.24)
         boxes.append(_axis_box([cx - s, cy - s, seat_h - 0.04], [cx + s, cy + s, seat_h], chair, rng))
         back_y = cy + side * s
@@ -179,7 +240,30 @@ def _room(rng: np.random.Generator) -> tuple[list[SceneBox], float, np.ndarray, 
         size = rng.uniform([0.06, 0.06, 0.04], [0.25, 0.2, 0.3])
         corner = rng.choice([-1.0, 1.0], size=2)
         c = corner * (half - size[:2] / 2 - rng.uniform(0.01, 0.05, size=2))
-        boxes.append(_axis_box([c[0] - size[0] / 2, c[1] - size[1] / 2, height], [c[0] + size[0] / 2, c[1] + size[1] / 2, height + size[2]], _clutter_finish(rng), rng))
+        boxes.append(_axis_box([c[0] - size[0] / 2, c[1] - size[1] / 2, height], [c[0] + size[0] / 2, c[1] + size[1] / 2, height + size[2]], _clutter_finish(rng, decor), rng))
+    # posters and framed pictures on the walls (the photo's aspect, its top-left corner at the frame's)
+    for _ in range(int(decor.integers(0, 4))):
+        photo = str(decor.choice(COLOUR_PHOTOS))
+        rows, cols = photo_linear(photo, SCENE_PHOTO_PX).shape[:2]
+        aspect = rows / cols
+        poster_w = float(decor.uniform(0.35, 1.2))
+        poster_h = poster_w * aspect
+        finish = Finish((0.9, 0.9, 0.9), float(decor.uniform(0.05, 0.6)), 40.0, "photo", (0.0, 0.0, 0.0), 1.0 / poster_w, 0,
+                        photo=photo, photo_size=SCENE_PHOTO_PX)
+        side = int(decor.integers(4))
+        z = float(decor.uniform(0.9, 2.6 - poster_h))  # poster_h <= 1.2
+        along = float(decor.uniform(0.15, 0.85))
+        if side in (0, 1):
+            x = x0 + 0.006 if side == 0 else x1 - 0.006
+            y = y0 + along * (y1 - y0)
+            lo, hi = [x - 0.006, y - poster_w / 2, z], [x + 0.006, y + poster_w / 2, z + poster_h]
+        else:
+            y = y0 + 0.006 if side == 2 else y1 - 0.006
+            x = x0 + along * (x1 - x0)
+            lo, hi = [x - poster_w / 2, y - 0.006, z], [x + poster_w / 2, y + 0.006, z + poster_h]
+        extents = np.subtract(hi, lo)
+        # photo textures use the box frame with y and z swapped (``render_boxes``): the corner at (0, 0)
+        boxes.append(SceneBox((np.add(lo, hi)) / 2, np.eye(3), extents, finish, np.array([extents[0] / 2, -extents[2] / 2, extents[1] / 2])))
     return boxes, height, np.zeros(2), half
 
 
@@ -292,12 +376,17 @@ def render_boxes(boxes: list[SceneBox] | tuple[SceneBox, ...], camera_to_world: 
     groups = ordered[starts]
     for g, sel in zip(groups, np.split(order, starts[1:])):
         b = boxes[int(g)]
-        # texture frame: the box's longest axis becomes the texture y axis (wood grain along a board)
         local = (np.take(world_points, sel, axis=0) - b.center) @ b.rotation
-        longest = int(np.argmax(b.extents))
-        order = [k for k in range(3) if k != longest]
-        texture_points = np.take(local, [order[0], longest, order[1]], axis=1) + b.texture_offset
-        albedo[sel] = b.finish.albedo(texture_points)
+        if b.finish.pattern in PHOTO_PATTERNS:
+            # photographs: the box frame with z (up) as the texture's y, which prints upright on
+            # walls (``textures.planar_coordinates``)
+            box_normals = np.take(hit_normals, sel, axis=0) @ camera_to_world[:3, :3].T @ b.rotation
+            albedo[sel] = b.finish.albedo(local[:, [0, 2, 1]] + b.texture_offset, box_normals[:, [0, 2, 1]])
+        else:
+            # texture frame: the box's longest axis becomes the texture y axis (wood grain along a board)
+            longest = int(np.argmax(b.extents))
+            order = [k for k in range(3) if k != longest]
+            albedo[sel] = b.finish.albedo(np.take(local, [order[0], longest, order[1]], axis=1) + b.texture_offset)
         specular[sel], shininess[sel] = b.finish.specular, b.finish.shininess
     h, w = intrinsics.height, intrinsics.width
     lit = block_visibility(scene, hit_points, hit_normals, lighting, hit.reshape(h, w))

@@ -48,6 +48,7 @@ from ..io.obj_models import write_real_extents
 from .background import Background
 from .generate import GenerateSummary, _check_or_write_settings, check_run_options, run_jobs
 from .materials import Material, sample_material
+from .photos import photos_digest
 from .placement import SupportPlane, detect_support_plane, place_on_plane
 from .render import SceneObject, render
 from .scenes import TabletopScene, render_boxes, sample_tabletop
@@ -55,6 +56,7 @@ from .sensor_noise import CameraNoise, noisy_color, noisy_depth
 from .shading import Lighting
 from .shapes import SPLITS, ShapeInstance, make_shape, nth_instance_id
 from .shapes.catalog import SHAPE_STREAM
+from .shapes.distractors import GENERIC_KINDS
 from .shapes.importer import load_entry, open_mesh_library
 from .trajectory import orbit_trajectory
 from .writer import obj_bytes
@@ -167,7 +169,11 @@ def _draw_shapes(split: str, rng: np.random.Generator, num_objects: int, distrac
         while (c, n) in chosen and sum(k == c for k, _ in chosen) < size:  # a small library may repeat
             n = int(rng.integers(size))
         chosen.append((c, n))
-    return [load_entry(imported[c][n]) if imported.get(c) else make_shape(c, nth_instance_id(split, n)) for c, n in chosen]
+    # the generic clutter (the annotation accuracy goals are measured with it), not the training
+    # data's look-alikes of the categories
+    options = {0: {"kinds": GENERIC_KINDS}}
+    return [load_entry(imported[c][n]) if imported.get(c) else make_shape(c, nth_instance_id(split, n), **options.get(c, {}))
+            for c, n in chosen]
 
 
 def _inside_a_box(scene: TabletopScene, points: np.ndarray, margin_m: float) -> bool:
@@ -263,6 +269,8 @@ def render_sequence_frame(plan: SequencePlan, index: int, rng: np.random.Generat
     handles = tuple(o.shape.class_id != MUG or rendering.handle_visible(o.instance_id) for o in plan.objects)
     if noise:
         rgb = noisy_color(rendering.rgb, rng, noise=plan.camera_noise)
+        # the sensor model the annotation accuracy goals are measured with (``annotate.sequence_eval``):
+        # noise, edge and material dropout, without format 5's holes and occlusion bands
         depth = noisy_depth(rendering.depth_m, rng, dropout=rendering.depth_dropout)
     else:
         rgb, depth = rendering.rgb, rendering.depth_m
@@ -370,9 +378,11 @@ class SequenceSettings:
         return REAL275_INTRINSICS if self.scale == 1.0 else REAL275_INTRINSICS.scaled(self.scale)
 
 
-SEQUENCE_FORMAT_VERSION = 2
+SEQUENCE_FORMAT_VERSION = 3
 """Bumped whenever the same seed and settings give other sequences (2: the renderer's and the
-sensor noise's format-4 changes, ``generate.FORMAT_VERSION``)."""
+sensor noise's format-4 changes, ``generate.FORMAT_VERSION``; 3: format 5's distractors,
+photographs and posters; the clutter and the depth keep format 4's generic distractors and
+sensor model)."""
 
 
 def _settings_record(seed: int, settings: SequenceSettings) -> dict:
@@ -389,6 +399,7 @@ def _settings_record(seed: int, settings: SequenceSettings) -> dict:
         "width": k.width,
         "height": k.height,
         "meshes": {"folder": settings.meshes, "digest": open_mesh_library(settings.meshes).digest()} if settings.meshes else None,
+        "photos": photos_digest(),
     }
 
 

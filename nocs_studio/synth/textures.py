@@ -2,14 +2,16 @@
 
 Solid textures need no UV maps: an object is textured in its NOCS coordinates (so the texture
 sticks to it under any pose) and a table in world coordinates. Each function maps (N, 3) points
-to (N,) values; materials blend two colours with them.
+to (N,) values; materials blend two colours with them. Printed patterns (dot grids, fiducial
+markers, photographs) are flat: they are laid on the plane that a surface faces most
+(``planar_coordinates``, from its normals), as a print on a box's faces is.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-PATTERNS = ("plain", "stripes", "checker", "noise", "wood", "grid", "speckle")
+PATTERNS = ("plain", "stripes", "checker", "noise", "wood", "grid", "speckle", "dots", "markers")
 
 
 def _lattice_hash(ix: np.ndarray, iy: np.ndarray, iz: np.ndarray, seed: int) -> np.ndarray:
@@ -110,8 +112,55 @@ def speckle(points: np.ndarray, frequency: float, *, seed: int = 0, density: flo
     return (value_noise(points, frequency, seed=seed) > 1.0 - density).astype(np.float64)
 
 
-def pattern_values(pattern: str, points: np.ndarray, frequency: float, *, seed: int = 0) -> np.ndarray:
-    """Evaluate one of ``PATTERNS`` at ``points``; ``plain`` is 0 everywhere."""
+def planar_coordinates(points: np.ndarray, normals: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """(u, v) coordinates of (N, 3) points on the axis plane their (N, 3) normals face most.
+
+    A face whose normal is closest to axis k is printed in the plane of the two other axes
+    (x faces: (z, y), y faces: (x, z), z faces: (x, y)), so a box's six faces each carry an
+    undistorted print. Without normals every point uses the y faces' plane (x, z).
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if normals is None:
+        return p[:, 0], p[:, 2]
+    axis = np.argmax(np.abs(np.asarray(normals)), axis=1)
+    u = np.where(axis == 0, p[:, 2], p[:, 0])
+    v = np.where(axis == 1, p[:, 2], p[:, 1])
+    return u, v
+
+
+def dots(points: np.ndarray, frequency: float, *, normals: np.ndarray | None = None, radius: float = 0.3) -> np.ndarray:
+    """A square grid of round dots (1), ``frequency`` per unit, ``radius`` cells wide, on the
+    faces' planes (calibration boards, dot-pattern fiducials)."""
+    u, v = planar_coordinates(points, normals)
+    du = np.mod(u * frequency, 1.0) - 0.5
+    dv = np.mod(v * frequency, 1.0) - 0.5
+    return (du * du + dv * dv < radius * radius).astype(np.float64)
+
+
+MARKER_CELLS = 8
+"""Cells across a fiducial tile: a white margin, a black border, then 4 x 4 random bits."""
+
+
+def markers(points: np.ndarray, frequency: float, *, normals: np.ndarray | None = None, seed: int = 0) -> np.ndarray:
+    """Tiles of ArUco-like square markers (1: black) ``frequency`` per unit on the faces' planes:
+    per tile a white margin cell, a black border cell and 4 x 4 random bits (each tile its own)."""
+    u, v = planar_coordinates(points, normals)
+    cu = np.floor(u * frequency * MARKER_CELLS).astype(np.int64)
+    cv = np.floor(v * frequency * MARKER_CELLS).astype(np.int64)
+    tu, iu = np.divmod(cu, MARKER_CELLS)
+    tv, iv = np.divmod(cv, MARKER_CELLS)
+    edge = MARKER_CELLS - 1
+    margin = (iu == 0) | (iu == edge) | (iv == 0) | (iv == edge)
+    border = ~margin & ((iu == 1) | (iu == edge - 1) | (iv == 1) | (iv == edge - 1))
+    bit = _lattice_hash(tu, tv, iu * MARKER_CELLS + iv, seed) < 0.5
+    return np.where(margin, 0.0, np.where(border, 1.0, bit.astype(np.float64)))
+
+
+def pattern_values(pattern: str, points: np.ndarray, frequency: float, *, seed: int = 0, normals: np.ndarray | None = None) -> np.ndarray:
+    """Evaluate one of ``PATTERNS`` at ``points``; ``plain`` is 0 everywhere.
+
+    ``normals`` (N, 3) orient the flat prints (``dots``, ``markers``; see ``planar_coordinates``).
+    """
     if pattern == "plain":
         return np.zeros(len(points))
     if pattern == "stripes":
@@ -126,4 +175,8 @@ def pattern_values(pattern: str, points: np.ndarray, frequency: float, *, seed: 
         return grid(points, frequency)
     if pattern == "speckle":
         return speckle(points, frequency, seed=seed)
+    if pattern == "dots":
+        return dots(points, frequency, normals=normals)
+    if pattern == "markers":
+        return markers(points, frequency, normals=normals, seed=seed)
     raise ValueError(f"unknown pattern {pattern!r} (choose from {', '.join(PATTERNS)})")

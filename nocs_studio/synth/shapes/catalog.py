@@ -45,9 +45,10 @@ DIAGONAL_RANGES_M: dict[int, tuple[float, float]] = {
     CAN: (0.105, 0.23),
     LAPTOP: (0.37, 0.70),
     MUG: (0.135, 0.225),
-    0: (0.08, 0.40),
+    0: (0.08, 0.70),
 }
-"""Bounding-box diagonal (the pose scale) of every generated instance, per class (0: distractors)."""
+"""Bounding-box diagonal (the pose scale) of every generated instance, per class (0: distractors,
+up to a monitor or a robot arm)."""
 
 
 def split_of(instance_id: int) -> str:
@@ -84,14 +85,16 @@ def make_shape(class_id: int, instance_id: int, **build_options) -> ShapeInstanc
 
     Deterministic: the same arguments give identical vertices on every call and machine.
     Results are cached; treat the returned mesh as read-only. ``build_options`` go to the class's
-    builder (e.g. ``hinge_angle_deg`` for a laptop: the instance with its lid at that angle).
+    builder (e.g. ``hinge_angle_deg`` for a laptop: the instance with its lid at that angle); a
+    distractor takes ``kinds``, the kinds to draw from (default ``DISTRACTOR_KINDS``).
     """
     class_id = int(class_id)
     instance_id = int(instance_id)
     split = split_of(instance_id)
     rng = np.random.default_rng([SHAPE_STREAM, class_id, instance_id])
     if class_id == 0:
-        name = DISTRACTOR_KINDS[int(rng.integers(len(DISTRACTOR_KINDS)))]
+        kinds = build_options.get("kinds", DISTRACTOR_KINDS)
+        name = kinds[int(rng.integers(len(kinds)))]
         parts = DISTRACTOR_BUILDERS[name](rng)
     elif class_id in CATEGORY_BUILDERS:
         name = CLASS_NAMES[class_id]

@@ -200,6 +200,21 @@ def cylinder_y(center: np.ndarray, radius: float, height: float, name: str, *, s
     return _cylinder(radius, height, name, sections, matrix)
 
 
+def cylinder_between(start: np.ndarray, end: np.ndarray, radius: float, name: str, *, sections: int = 24) -> Part:
+    """A cylinder of ``radius`` whose axis runs from ``start`` to ``end`` (a robot arm's link)."""
+    start, end = np.asarray(start, dtype=np.float64), np.asarray(end, dtype=np.float64)
+    axis = end - start
+    length = float(np.linalg.norm(axis))
+    z = axis / length
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    matrix = np.eye(4)
+    matrix[:3, :3] = np.stack([x, np.cross(z, x), z], axis=1)  # a rotation (det +1): winding kept
+    matrix[:3, 3] = (start + end) / 2.0
+    return _cylinder(radius, length, name, sections, matrix)
+
+
 Y_TO_Z = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
 """Rotation by +90 deg about x: maps +y to +z (a lathe's axis to a lens' axis)."""
 
