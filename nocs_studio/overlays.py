@@ -189,7 +189,7 @@ def detections_overlay(
     for x1, y1, x2, y2 in np.asarray(gt_boxes_xyxy if gt_boxes_xyxy is not None else np.zeros((0, 4))).reshape(-1, 4):
         cv2.rectangle(image, (int(x1), int(y1)), (int(x2), int(y2)), GT_BOX_COLOR, 1, cv2.LINE_AA)
     shown = sorted((d for d in detections if d.score >= score_threshold), key=lambda d: -d.score)
-    for detection in shown:
+    for detection in reversed(shown):  # the best drawn last, on top of weaker ones at the same place
         color = CLASS_COLORS.get(detection.class_id, (200, 200, 200))
         if detection.pose is not None:
             draw_posed_box(image, detection.pose.rt, detection.pose.extents, intrinsics, color=color, thickness=1)
