@@ -159,7 +159,7 @@ def _build(root: Path, recipe: DemoRecipe, *, workers: int, progress: bool) -> N
 
     # Frames are a pure function of their index, so any number of workers writes the same bytes.
     generate_sequences(root, split=recipe.split, count=1, seed=recipe.seed, settings=recipe.sequence_settings(),
-                       workers=workers, progress=progress)
+                       workers=workers, progress="building the demo sequence" if progress else False)
 
 
 def _problem(root: Path, recipe: DemoRecipe) -> str | None:

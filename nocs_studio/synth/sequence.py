@@ -447,7 +447,7 @@ def generate_sequences(
     settings: SequenceSettings = SequenceSettings(),
     workers: int = 1,
     shard: tuple[int, int] = (0, 1),
-    progress: bool = True,
+    progress: bool | str = True,
 ) -> GenerateSummary:
     """Generate (or complete) scenes ``scene_1`` .. ``scene_<count>`` of ``split`` in the REAL275 layout.
 
@@ -459,7 +459,7 @@ def generate_sequences(
         settings: frames, objects, noise and image size.
         workers: processes (frames of a scene are shared out in chunks).
         shard: (i, n): this run makes the scenes k (1-based) with (k - 1) % n == i.
-        progress: show a tqdm progress bar.
+        progress: show a tqdm progress bar; a string is its label (default: ``generate <split> scenes``).
 
     Raises:
         NocsError: bad arguments; DataError: the folder holds another dataset.
@@ -482,7 +482,8 @@ def generate_sequences(
 
     for k in scenes:
         _write_scene_files(str(out), split, seed, k, settings)
-    with tqdm(total=len(scenes) * settings.frames, unit="frame", disable=not progress, desc=f"sequences {split}") as bar:
+    label = progress if isinstance(progress, str) else f"generate {split} scenes"
+    with tqdm(total=len(scenes) * settings.frames, unit="frame", disable=not progress, desc=label) as bar:
         written, skipped = run_jobs(_render_frames, tasks, workers=workers, bar=bar)
     return GenerateSummary(written, skipped, time.perf_counter() - start)
 
