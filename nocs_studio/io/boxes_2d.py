@@ -15,7 +15,6 @@ with x2 > x1 and y2 > y1; classes are names or ids 1..6.
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -23,6 +22,7 @@ import numpy as np
 
 from ..categories import CLASS_IDS, CLASS_NAMES
 from ..errors import DataError
+from .text import read_json_document
 
 BOXES_NAME = "boxes.json"
 FORMAT = "nocs-studio-boxes-2d"
@@ -44,12 +44,7 @@ def read_boxes_2d(path: str | os.PathLike) -> dict[str, tuple[np.ndarray, np.nda
         DataError: unreadable file, wrong format marker, an unknown class or a bad box (named).
     """
     path = Path(path)
-    try:
-        document = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DataError(path, f"not a readable JSON file ({exc})") from None
-    if not isinstance(document, dict) or document.get("format") != FORMAT:
-        raise DataError(path, f'expected {{"format": "{FORMAT}", "frames": {{...}}}}')
+    document = read_json_document(path, format_name=FORMAT)
     frames = document.get("frames")
     if not isinstance(frames, dict):
         raise DataError(path, "expected an object of frame id -> list of boxes", field="frames")

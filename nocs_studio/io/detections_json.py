@@ -37,6 +37,7 @@ from ..detection import Detection
 from ..errors import DataError
 from ..geometry import Intrinsics
 from .atomic import atomic_write_text
+from .text import read_json_document
 
 FORMAT = "nocs-studio-detections"
 VERSION = 1
@@ -134,12 +135,7 @@ def read_frame_detections(path: str | os.PathLike) -> dict:
         DataError: unreadable, not JSON, or not a detections file of this format.
     """
     path = Path(path)
-    try:
-        document = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DataError(path, f"not a readable JSON file ({exc})") from None
-    if not isinstance(document, dict) or document.get("format") != FORMAT:
-        raise DataError(path, f"not a {FORMAT} file")
+    document = read_json_document(path, format_name=FORMAT)
     if document.get("version") != VERSION:
         raise DataError(path, f"version {document.get('version')!r} is not supported (expected {VERSION})")
     return document

@@ -32,3 +32,18 @@ def read_bytes(path: str | os.PathLike, *, kind: str) -> bytes:
         raise DataError(path, f"is a folder, expected {kind}") from None
     except OSError as exc:
         raise DataError(path, f"cannot read file ({exc.strerror or exc})") from None
+
+
+def read_json_document(path: str | os.PathLike, *, format_name: str) -> dict:
+    """The JSON object of ``path`` whose ``"format"`` field is ``format_name`` (our JSON files say
+    what they are); unreadable, not JSON, or another format raises ``DataError``."""
+    import json
+
+    path = Path(path)
+    try:
+        document = json.loads(read_text(path))
+    except json.JSONDecodeError as exc:
+        raise DataError(path, f"not a readable JSON file ({exc})") from None
+    if not isinstance(document, dict) or document.get("format") != format_name:
+        raise DataError(path, f'not a {format_name} file (expected a JSON object with "format": "{format_name}")')
+    return document
