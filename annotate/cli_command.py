@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 from nocs_studio.categories import CLASS_IDS
@@ -68,6 +69,8 @@ def run_annotate_command(args: argparse.Namespace) -> int:
             click = (frame, float(u), float(v), _class_id(name))
         except ValueError as error:
             raise NocsError(f"--click FRAME U V CLASS: U V are numbers ({error})") from None
+        if not (math.isfinite(click[1]) and math.isfinite(click[2])):
+            raise NocsError(f"--click FRAME U V CLASS: U V must be finite pixel coordinates, got {u} {v}")
     with AnnotationSession.open(args.sequence, project_dir=args.project, track=args.track,
                                 frame=getattr(args, "frame", None), progress=_progress_bar("reconstruct")) as session:
         for index, problem in sorted(session.depth_problems.items()):
