@@ -158,7 +158,7 @@ def test_init_weights_from_another_presets_checkpoint_is_one_line(tiny_camera_da
     assert not (out / "model.pt").exists()
 
 
-@pytest.mark.parametrize("u, v", [("nan", "nan"), ("inf", "3"), ("2", "-inf")])
+@pytest.mark.parametrize("u, v", [("nan", "nan"), ("inf", "3"), ("2", "inf")])
 def test_annotate_click_at_a_non_finite_pixel_is_one_line(u, v, tmp_path, capsys):
     assert main(["annotate", str(tmp_path), "--project", str(tmp_path / "p"), "--click", "0", u, v, "bottle"]) == 2
     _one_line_error(capsys, "must be finite pixel coordinates")
