@@ -183,7 +183,7 @@ def detections_overlay(
 
     What a user looks at to judge a model on real frames (``nocs-studio predict --overlays``).
     """
-    from .categories import CLASS_COLORS, CLASS_NAMES
+    from .categories import CLASS_COLORS
 
     image = np.ascontiguousarray(rgb, dtype=np.uint8).copy()
     for x1, y1, x2, y2 in np.asarray(gt_boxes_xyxy if gt_boxes_xyxy is not None else np.zeros((0, 4))).reshape(-1, 4):

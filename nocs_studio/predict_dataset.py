@@ -195,7 +195,7 @@ def predict_dataset(
             raise NocsError(f"no model checkpoint: the shipped one ({SHIPPED_CHECKPOINT}) is not installed; "
                             "give one with --model CKPT")
     source = open_source(Path(data), gts_dir=gts_dir)
-    note = getattr(source, "skipped_frames_note", lambda: None)()
+    note = source.skipped_frames_note()
     if note and progress:
         print(note, file=sys.stderr)
     frames = _NocsFrames(source) if isinstance(source, NocsDatasetSource) else _RgbdFrames(source)
@@ -231,8 +231,8 @@ def predict_dataset(
                     _write_overlay(out / "overlays" / f"{name}.jpg", frame, detections, gt)
                 if gt is not None:
                     result = detections_to_result(detections, gt, image_id=index, image_path=frames.image_path(index))
-                    if gt.pose_known is not None:
-                        result = replace(result, gt_pose_known=gt.pose_known)
+                    if not frames.gt_has_poses:  # 2D boxes only: eval scores these frames in 2D alone
+                        result = replace(result, gt_pose_known=np.zeros(len(gt), np.int64))
                     write_result(out / frames.pickle_name(index), result)
                     pickles += 1
             bar.update(len(loaded))
@@ -255,9 +255,10 @@ def _write_overlay(path: Path, frame: Frame, detections, gt) -> None:
 
 
 class _NocsFrames:
-    """Names, GT and results naming of a NOCS dataset's frames (every frame has GT)."""
+    """Names, GT and results naming of a NOCS dataset's frames (every frame has GT with poses)."""
 
     has_gt_labels = True
+    gt_has_poses = True
 
     def __init__(self, source):
         self.dataset = source.dataset
@@ -278,13 +279,14 @@ class _NocsFrames:
         return gt_pickle_name(record.gt_split, record.folder_name, record.files.prefix)
 
     def ground_truth(self, index: int, frame: Frame) -> FrameGroundTruth:
-        return _Truth.of(frame_ground_truth(self.dataset, index, frame))
+        return frame_ground_truth(self.dataset, index, frame)
 
 
 class _RgbdFrames:
     """The same for an RGB-D folder: GT only for the frames its ``boxes.json`` labels (2D boxes)."""
 
     has_gt_labels = False
+    gt_has_poses = False
 
     def __init__(self, source):
         from .io.boxes_2d import BOXES_NAME, read_boxes_2d
@@ -308,7 +310,8 @@ class _RgbdFrames:
     def pickle_name(self, index: int) -> str:
         return f"results_{self.source.root.name}_{self.source.frame_ids[index]}.pkl"
 
-    def ground_truth(self, index: int, frame: Frame):
+    def ground_truth(self, index: int, frame: Frame) -> FrameGroundTruth | None:
+        """The frame's 2D boxes as GT (placeholder poses: ``gt_has_poses`` is False), or None unlabelled."""
         labelled = self.labels.get(self.source.frame_ids[index])
         if labelled is None:
             return None
@@ -316,25 +319,8 @@ class _RgbdFrames:
         count = len(class_ids)
         x1, y1, x2, y2 = (boxes_xyxy[:, k] for k in range(4))
         boxes = np.stack([np.floor(y1), np.floor(x1), np.ceil(y2), np.ceil(x2)], axis=1).astype(np.int32)
-        return _Truth(class_ids=class_ids, rts=np.tile(np.eye(4), (count, 1, 1)), scales=np.ones((count, 3)),
-                      handle_visibility=np.ones(count, np.int64), bboxes=boxes.reshape(-1, 4),
-                      pose_known=np.zeros(count, np.int64))
-
-
-@dataclass(frozen=True)
-class _Truth:
-    """A frame's GT for its results pickle; ``pose_known`` 0 marks 2D-box-only objects."""
-
-    class_ids: np.ndarray
-    rts: np.ndarray
-    scales: np.ndarray
-    handle_visibility: np.ndarray
-    bboxes: np.ndarray
-    pose_known: np.ndarray | None = None
-
-    @classmethod
-    def of(cls, gt: FrameGroundTruth) -> _Truth:
-        return cls(gt.class_ids, gt.rts, gt.scales, gt.handle_visibility, gt.bboxes)
+        return FrameGroundTruth(class_ids=class_ids, rts=np.tile(np.eye(4), (count, 1, 1)), scales=np.ones((count, 3)),
+                                handle_visibility=np.ones(count, np.int64), bboxes=boxes.reshape(-1, 4))
 
 
 def gt_mask_icp_detections(frame: Frame, *, seed: int = 0, source: str | os.PathLike = "") -> list[Detection]:

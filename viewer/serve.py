@@ -46,7 +46,7 @@ def run_viewer(
     if model is not None and not Path(model).is_file():
         raise DataError(model, "checkpoint not found" if not Path(model).exists() else "is not a file")
     source = open_source(path, gts_dir=gts_dir)
-    note = getattr(source, "skipped_frames_note", lambda: None)()
+    note = source.skipped_frames_note()
     if note:
         print(note, file=sys.stderr)
     if model_note is not None:

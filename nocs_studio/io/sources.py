@@ -30,6 +30,10 @@ class FrameSource(Protocol):
 
     def load(self, index: int) -> Frame: ...
 
+    def skipped_frames_note(self) -> str | None:
+        """A line naming frames the source leaves out (a colour image without depth...), or None."""
+        ...
+
 
 class NocsDatasetSource:
     """The public CAMERA / REAL275 layouts (``nocs_studio.io.dataset``), GT poses from ``gts_dir``.
@@ -55,6 +59,10 @@ class NocsDatasetSource:
 
     def load(self, index: int) -> Frame:
         return self.dataset.load_frame(index)
+
+    def skipped_frames_note(self) -> None:
+        """None: the NOCS layouts list frames by colour file and report a missing file when it is loaded."""
+        return None
 
 
 def open_source(path: str | Path, *, gts_dir: str | Path | None = None) -> FrameSource:

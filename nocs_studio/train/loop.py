@@ -67,11 +67,9 @@ def _init_distributed(device_kind: str) -> _Dist:
     return _Dist(rank=dist.get_rank(), world_size=dist.get_world_size(), local_rank=int(os.environ.get("LOCAL_RANK", "0")))
 
 
-def _device(requested: str, dist: _Dist) -> torch.device:
-    """The run's device: ``resolve_device``'s (checked to exist), a bare ``cuda`` on the local rank's GPU."""
-    from ..pipeline import resolve_device
-
-    device = resolve_device(requested)
+def _device(device: torch.device, dist: _Dist) -> torch.device:
+    """The run's device: ``device`` (resolved and checked by ``resolve_device``), a bare ``cuda`` on the
+    local rank's GPU."""
     if device.type == "cuda" and device.index is None:
         device = torch.device("cuda", dist.local_rank)
         torch.cuda.set_device(device)
@@ -139,9 +137,9 @@ def train(
     out = Path(out_dir)
     from ..pipeline import resolve_device
 
-    resolve_device(device)  # an unknown or absent device is reported before any process group starts
-    dist = _init_distributed("cuda" if device.startswith("cuda") or (device == "auto" and torch.cuda.is_available()) else "cpu")
-    dev = _device(device, dist)
+    resolved = resolve_device(device)  # an unknown or absent device is reported before any process group starts
+    dist = _init_distributed(resolved.type)
+    dev = _device(resolved, dist)
 
     state, init_counts = None, None
     if resume:
