@@ -88,7 +88,8 @@ def capture(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def sequence_capture(tmp_path_factory):
-    """Another scene for the tracked case (seed 4's mug comes out 141 deg off there: see SINGLE_FRAME_LIMITS)."""
+    """Another scene for the tracked case: fused over 3 frames, seed 4's mug takes its handle side for
+    the other (a template ambiguity the click fit does not resolve yet)."""
     return make_capture(tmp_path_factory.mktemp("sequence_capture"), seed=7)
 
 
@@ -148,14 +149,10 @@ def label_one_frame(folder, clicks, out, *, project=None):
 
 SINGLE_FRAME_LIMITS = (5.0, 10.0, 15.0, 0.8)
 """Rotation (deg; a round object's axis), centre (mm), largest extent error (%) and least mask IoU
-of one view's labels with the class templates: what one view reaches for most objects, not for
-all. On the generator's format-5 scenes (the unoccluded ``_clickable`` objects of seeds 0-7) mugs
-and cameras often miss them: seed 0's mug 17.9 mm / 24 % (its box short of the handle), seed 1's
-camera and seed 5's camera mask IoU 0.70 / 0.78, seed 6's laptop 180 deg (seen from behind its
-lid); seed 4 (this fixture: bottle, mug, bowl) passes, and its mug fused over 3 tracked frames
-comes out 141 deg off (the handle side taken for the other), so the tracked case uses seed 7.
-Objects left out by ``_clickable`` are off by more: cut at the image border, partly behind a
-nearer object (a bowl behind a bottle: 34 mm, 28 %), dark ones with a third of their depth."""
+of one view's labels with the class templates: what one view reaches for most unoccluded objects
+in full view, not for all (a mug whose box misses its handle, a camera with little depth, a laptop
+seen from behind its lid miss them), so the fixtures are scenes whose ``_clickable`` objects reach
+them. Objects left out by ``_clickable`` are off by more."""
 
 
 @pytest.fixture(scope="module")

@@ -13,55 +13,26 @@ shaders take minutes.
 
 from __future__ import annotations
 
-import pathlib
-import shutil
-import subprocess
-import tempfile
-import time
-
 import pytest
 
+from chromium import Chromium, chromium_binary  # tests/e2e/chromium.py
 from polling import DEADLINE_S, open_viewer, wait_for_text  # tests/e2e/polling.py
-
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--enable-unsafe-swiftshader", "--remote-debugging-port=0"]
-
-
-def _chromium() -> str | None:
-    return shutil.which("chromium") or shutil.which("chromium-browser")
 
 
 @pytest.fixture(scope="session")
 def browser():
     """A Playwright browser connected to a headless Chromium of our own."""
-    binary = _chromium()
-    if binary is None:
+    if chromium_binary() is None:
         pytest.skip("chromium is not installed (apt-get install -y chromium)")
-    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
-    profile = tempfile.mkdtemp(prefix="nocs-e2e-")
-    proc = subprocess.Popen([binary, *FLAGS, f"--user-data-dir={profile}", "about:blank"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    port_file = pathlib.Path(profile, "DevToolsActivePort")
-    deadline = time.monotonic() + 30
-    while not (port_file.exists() and port_file.read_text().strip()):
-        if proc.poll() is not None or time.monotonic() > deadline:
-            proc.kill()
-            pytest.skip("chromium did not start (no DevToolsActivePort)")
-        time.sleep(0.05)
-    pw = sync_api.sync_playwright().start()
-    connected = pw.chromium.connect_over_cdp(f"http://127.0.0.1:{port_file.read_text().split()[0]}")
+    pytest.importorskip("playwright.sync_api", reason="playwright is not installed")
     try:
-        yield connected
+        chromium = Chromium()
+    except RuntimeError as exc:
+        pytest.skip(str(exc))
+    try:
+        yield chromium.browser
     finally:
-        connected.close()
-        pw.stop()
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        shutil.rmtree(profile, ignore_errors=True)
+        chromium.close()
 
 
 @pytest.fixture(scope="session")

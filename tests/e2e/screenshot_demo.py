@@ -10,23 +10,16 @@ does, waits for frame 1's detections, takes the first screenshot, clicks Play, l
 (which waits for the model) reach ``FRAMES_TO_PLAY`` more frames (default 6), clicks Pause and
 takes the second. It prints where the 2D images lie on the page.
 """
-import pathlib
-import subprocess
 import sys
-import tempfile
 import time
 
-from playwright.sync_api import sync_playwright
-
+from chromium import Chromium  # tests/e2e/chromium.py
 from nocs_studio.demo import demo_sequence
 from nocs_studio.io.sources import open_source
 from nocs_studio.pipeline import default_checkpoint
 from viewer.app import App
 from viewer.model_predictions import ModelPredictions
 
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--enable-unsafe-swiftshader", "--remote-debugging-port=0"]
 start_png, playing_png = sys.argv[1], sys.argv[2]
 frames_to_play = int(sys.argv[3]) if len(sys.argv) > 3 else 6
 
@@ -52,16 +45,8 @@ def settle_and_shoot(page, path):
 folder = demo_sequence(progress=True)
 model = ModelPredictions(default_checkpoint(), device="cpu")
 app = App(open_source(folder), model, port=0)
-profile = tempfile.mkdtemp()
-proc = subprocess.Popen(["chromium", *FLAGS, f"--user-data-dir={profile}", "about:blank"],
-                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-port_file = pathlib.Path(profile, "DevToolsActivePort")
-while not (port_file.exists() and port_file.read_text().strip()):
-    time.sleep(0.05)
-pw = sync_playwright().start()
-browser = pw.chromium.connect_over_cdp(f"http://127.0.0.1:{port_file.read_text().split()[0]}")
-page = browser.contexts[0].pages[0]
-page.set_viewport_size({"width": 1280, "height": 800})
+chromium = Chromium()
+page = chromium.first_page(width=1280, height=800)
 try:
     page.goto(app.url)
     page.wait_for_function("() => [...document.querySelectorAll('button')].some(b => b.innerText.trim() === 'Play')",
@@ -82,7 +67,5 @@ try:
     print("paused on frame", shown + 1, app.controls.status.content.replace("\n", " "))
     settle_and_shoot(page, playing_png)
 finally:
-    browser.close()
-    pw.stop()
-    proc.terminate()
+    chromium.close()
     app.stop()

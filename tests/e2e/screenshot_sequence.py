@@ -14,21 +14,15 @@ and docs/viewer_demo_model.png (the shipped checkpoint on the demo sequence)::
 Arguments: scene folder, output PNG, frame, the view's distance back from the objects and its
 height above them (metres, along the world's z up), and optionally a checkpoint to run.
 """
-import pathlib
-import subprocess
 import sys
-import tempfile
 import time
 
 import numpy as np
-from playwright.sync_api import sync_playwright
 
-from viewer.app import App
+from chromium import Chromium  # tests/e2e/chromium.py
 from nocs_studio.io.sources import open_source
+from viewer.app import App
 
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--enable-unsafe-swiftshader", "--remote-debugging-port=0"]
 folder, out, frame = sys.argv[1], sys.argv[2], int(sys.argv[3])
 predictions = None
 if len(sys.argv) > 6:
@@ -39,16 +33,8 @@ app = App(open_source(folder), predictions=predictions, port=0, point_budget=120
 if predictions is not None:
     app.controls.score.value = 0.5  # the confident detections, as a user would look at them
 app.show_frame(frame)
-profile = tempfile.mkdtemp()
-proc = subprocess.Popen(["chromium", *FLAGS, f"--user-data-dir={profile}", "about:blank"],
-                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-port_file = pathlib.Path(profile, "DevToolsActivePort")
-while not (port_file.exists() and port_file.read_text().strip()):
-    time.sleep(0.05)
-pw = sync_playwright().start()
-browser = pw.chromium.connect_over_cdp(f"http://127.0.0.1:{port_file.read_text().split()[0]}")
-page = browser.contexts[0].pages[0]
-page.set_viewport_size({"width": 1400, "height": 860})
+chromium = Chromium()
+page = chromium.first_page(width=1400, height=860)
 page.goto(app.url)
 page.get_by_role("button", name="Play").wait_for(timeout=30_000)
 first_node = "/scene/camera/det_0" if predictions is not None else "/scene/camera/gt_0"
@@ -81,5 +67,6 @@ time.sleep(1)
 page.evaluate("() => document.querySelectorAll('.mantine-Notification-root, .mantine-Notifications-root').forEach(e => e.remove())")
 time.sleep(0.5)
 page.screenshot(path=out)
-browser.close(); pw.stop(); proc.terminate(); app.stop()
+chromium.close()
+app.stop()
 print("wrote", out)
